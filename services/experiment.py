@@ -29,6 +29,7 @@ checkpoint with `tscl up --resume`. When every run is done the suite is plotted.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import logging
 import os
@@ -202,6 +203,12 @@ class ExperimentConfig:
     def suite_dir(self) -> Path:
         return Path(self.out) / self.suite
 
+    def run_options(self) -> dict:
+        """What besides the RunSpec shapes a run: two runs agreeing on both give the same result."""
+        config = hashlib.sha256(Path(self.config).read_bytes()).hexdigest() if self.config else None
+        return {"workers": self.workers, "envs_per_worker": self.envs_per_worker, "mode": self.mode,
+                "eval_episodes": self.eval_episodes, "config_sha256": config}
+
 
 def finished(run_dir: Path, budget: int) -> bool:
     """A run is done when tscl up wrote its summary.json, the learner reached the budget and
@@ -262,12 +269,14 @@ def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> None:
     suite_dir.mkdir(parents=True, exist_ok=True)
     manifest_path = suite_dir / SUITE_NAME
     runs = {}
+    options = cfg.run_options()
     if manifest_path.exists():  # seeds added later keep the earlier runs in the manifest
         runs = {r["id"]: r for r in json.loads(manifest_path.read_text()).get("runs", [])}
     for spec in specs:
         segments, handover = spec.schedule()
         run = {"id": spec.id, "condition": spec.condition.name, "seed": spec.seed, "frames": spec.frames,
-               "eval_every": spec.eval_every, "curriculum": spec.curriculum(), "segments": segments, "handover": handover}
+               "eval_every": spec.eval_every, "curriculum": spec.curriculum(), "segments": segments, "handover": handover,
+               "options": options}
         runs[spec.id] = run
         (suite_dir / spec.id).mkdir(exist_ok=True)
         (suite_dir / spec.id / SPEC_NAME).write_text(json.dumps(run, indent=1))
