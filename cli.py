@@ -556,6 +556,7 @@ def experiment(
     mode: ModeOpt = None,
     eval_episodes: Annotated[Optional[int], typer.Option("--eval-episodes", help="Episodes per evaluation and policy.")] = None,
     plot: Annotated[bool, typer.Option("--plot/--no-plot", help="Plot the suite when every run is done.")] = True,
+    reuse: Annotated[bool, typer.Option("--reuse/--no-reuse", help="Copy a finished identical run of another suite in OUT (the baseline, manual B) instead of training it again.")] = True,
     config: ConfigOpt = None,
 ):
     """Run one of the paper's comparisons over seeds (resumable: run it again to continue), then plot it."""
@@ -565,7 +566,7 @@ def experiment(
         cfg = experiment_service.ExperimentConfig(
             suite=suite, out=str(out), scale=scale, seeds=seeds, first_seed=first_seed, jobs=jobs, only=tuple(only or ()),
             workers=workers, envs_per_worker=envs_per_worker, mode=mode, eval_episodes=eval_episodes,
-            config=_str(config), plot=plot)
+            config=_str(config), plot=plot, reuse=reuse)
     with _CliError():
         raise typer.Exit(experiment_service.main(cfg))
 

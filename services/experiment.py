@@ -33,6 +33,7 @@ import hashlib
 import json
 import logging
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -185,6 +186,8 @@ class ExperimentConfig:
     """TOML file passed to every run (model, a2c, learner settings...)."""
     plot: bool = True
     """Plot the suite once every run is done."""
+    reuse: bool = True
+    """Copy a finished identical run of another suite in `out` instead of training it again."""
     status_every_s: float = 30.0
     """Seconds between status lines."""
 
@@ -263,6 +266,46 @@ def _frames_so_far(run_dir: Path) -> int:
         return 0
 
 
+def run_record(spec: RunSpec, options: dict) -> dict:
+    """A run's experiment.json: what it is and how it was run."""
+    segments, handover = spec.schedule()
+    return {"id": spec.id, "condition": spec.condition.name, "seed": spec.seed, "frames": spec.frames,
+            "eval_every": spec.eval_every, "curriculum": spec.curriculum(), "segments": segments, "handover": handover,
+            "options": options}
+
+
+SAME_RUN_KEYS = ("seed", "frames", "eval_every", "curriculum", "options")
+"""experiment.json fields on which two runs must agree to be the same run."""
+NOT_COPIED = ("checkpoint.pt*", "tb", SPEC_NAME)
+"""Not copied with a run's results (with the evaluator's pending weights): big or rewritten."""
+
+
+def equivalent_run(out: Path, record: dict, exclude: Path) -> Path | None:
+    """A finished run of another suite under `out` that is the same run as `record` (manual B,
+    regular, at the default pacing is in the trajectory, pacing, ordering and teacher suites,
+    and the baseline in all four), or None."""
+    for path in sorted(out.glob(f"*/*/{SPEC_NAME}")):
+        if path.parent.resolve() == exclude.resolve():
+            continue
+        try:
+            other = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if (isinstance(other, dict) and all(other.get(k) == record[k] for k in SAME_RUN_KEYS)
+                and finished(path.parent, record["frames"])):
+            return path.parent
+    return None
+
+
+def copy_run(source: Path, run_dir: Path, record: dict) -> None:
+    """Copy a finished run's results (not its checkpoint) into run_dir, noting the source."""
+    from services.evaluator import PENDING_DIR
+
+    shutil.copytree(source, run_dir, ignore=shutil.ignore_patterns(*NOT_COPIED, PENDING_DIR), dirs_exist_ok=True)
+    copied = {**record, "copied_from": os.path.relpath(source, run_dir.parent.parent)}
+    (run_dir / SPEC_NAME).write_text(json.dumps(copied, indent=1))
+
+
 def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> None:
     """suite.json (what plots read) and one experiment.json per run folder."""
     suite_dir = cfg.suite_dir
@@ -273,13 +316,13 @@ def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> None:
     if manifest_path.exists():  # seeds added later keep the earlier runs in the manifest
         runs = {r["id"]: r for r in json.loads(manifest_path.read_text()).get("runs", [])}
     for spec in specs:
-        segments, handover = spec.schedule()
-        run = {"id": spec.id, "condition": spec.condition.name, "seed": spec.seed, "frames": spec.frames,
-               "eval_every": spec.eval_every, "curriculum": spec.curriculum(), "segments": segments, "handover": handover,
-               "options": options}
+        run = run_record(spec, options)
         runs[spec.id] = run
         (suite_dir / spec.id).mkdir(exist_ok=True)
-        (suite_dir / spec.id / SPEC_NAME).write_text(json.dumps(run, indent=1))
+        spec_path = suite_dir / spec.id / SPEC_NAME
+        if spec_path.exists():  # keep where a copied run came from
+            run = {**run, **{k: v for k, v in json.loads(spec_path.read_text()).items() if k == "copied_from"}}
+        spec_path.write_text(json.dumps(run, indent=1))
     conds = conditions(cfg.suite, cfg.scale)
     manifest_path.write_text(json.dumps({
         "suite": cfg.suite, "scale": cfg.scale, "budget": specs[0].frames, "eval_every": specs[0].eval_every,
@@ -294,6 +337,18 @@ def run(cfg: ExperimentConfig, stop: threading.Event) -> int:
     specs = plan(cfg.suite, scale=cfg.scale, seeds=cfg.seeds, first_seed=cfg.first_seed, only=cfg.only)
     write_manifest(cfg, specs)
     todo = [s for s in specs if not finished(cfg.suite_dir / s.id, s.frames)]
+    if cfg.reuse:
+        options = cfg.run_options()
+        for spec in list(todo):
+            run_dir = cfg.suite_dir / spec.id
+            if (run_dir / "checkpoint.pt").exists():
+                continue  # started here: resume it
+            record = run_record(spec, options)
+            source = equivalent_run(Path(cfg.out), record, run_dir)
+            if source is not None:
+                copy_run(source, run_dir, record)
+                todo.remove(spec)
+                log.info("%s is the same run as %s: copied its results", spec.id, source)
     log.info("suite %s: %d runs of %s frames, %d already done; %d at a time; folder %s", cfg.suite, len(specs),
              f"{specs[0].frames:,}", len(specs) - len(todo), cfg.jobs, cfg.suite_dir)
     active: dict[str, tuple[subprocess.Popen, RunSpec, float]] = {}

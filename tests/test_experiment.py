@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import signal
+import threading
 
 import pytest
 from typer.testing import CliRunner
@@ -136,6 +137,48 @@ def test_manifest_lists_every_run_and_keeps_earlier_seeds(tmp_path):
     assert len(suite["runs"]) == 10 and suite["baseline"] == "baseline" and suite["budget"] == 5_000_000
     run = json.loads((tmp_path / "pacing" / "pace300K-s1" / "experiment.json").read_text())
     assert run["handover"] == 1_200_000 and run["curriculum"]["pacing"] == 300_000
+
+
+def _fake_finished(run_dir, record):
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "experiment.json").write_text(json.dumps(record))
+    (run_dir / "summary.json").write_text(json.dumps({"frames": record["frames"]}))
+    (run_dir / "eval.csv").write_text(f"frames,version\n0,0\n{record['frames']},9\n")
+    (run_dir / "checkpoint.pt").write_bytes(b"weights")
+
+
+def test_runs_shared_by_suites_are_copied_not_trained_again(tmp_path):
+    # Trajectory B (regular, default pacing) is the ordering suite's "regular" and the baseline is
+    # in both: once trajectory ran, the ordering suite only trains anti and random.
+    traj = ex.ExperimentConfig(suite="trajectory", out=str(tmp_path), scale=0.01, seeds=1, eval_episodes=4, plot=False)
+    for spec in ex.plan("trajectory", scale=0.01, seeds=1):
+        _fake_finished(tmp_path / "trajectory" / spec.id, ex.run_record(spec, traj.run_options()))
+    order = ex.ExperimentConfig(suite="ordering", out=str(tmp_path), scale=0.01, seeds=1, eval_episodes=4, plot=False,
+                                only=("baseline", "regular"))
+    assert ex.run(order, threading.Event()) == 0
+    regular = tmp_path / "ordering" / "regular-s0"
+    record = json.loads((regular / "experiment.json").read_text())
+    assert record["condition"] == "regular" and record["copied_from"] == "trajectory/B-s0"
+    assert ex.finished(regular, 50_000) and not (regular / "checkpoint.pt").exists()
+    assert ex.finished(tmp_path / "ordering" / "baseline-s0", 50_000)
+    # Re-writing the manifest keeps where the copy came from.
+    ex.write_manifest(order, ex.plan("ordering", scale=0.01, seeds=1, only=("regular",)))
+    assert json.loads((regular / "experiment.json").read_text())["copied_from"] == "trajectory/B-s0"
+
+
+def test_runs_differing_in_seed_frames_curriculum_or_options_are_not_the_same_run(tmp_path):
+    cfg = ex.ExperimentConfig(suite="trajectory", out=str(tmp_path), scale=0.01, seeds=1, eval_episodes=4)
+    spec = {s.condition.name: s for s in ex.plan("trajectory", scale=0.01, seeds=1)}["B"]
+    record = ex.run_record(spec, cfg.run_options())
+    _fake_finished(tmp_path / "trajectory" / "B-s0", record)
+    here = tmp_path / "ordering" / "regular-s0"
+    assert ex.equivalent_run(tmp_path, record, here) == tmp_path / "trajectory" / "B-s0"
+    assert ex.equivalent_run(tmp_path, record, tmp_path / "trajectory" / "B-s0") is None  # not itself
+    changed = [{**record, "seed": 1}, {**record, "frames": 60_000}, {**record, "curriculum": {**record["curriculum"], "ordering": "anti"}},
+               {**record, "options": {**record["options"], "eval_episodes": 8}}]
+    assert all(ex.equivalent_run(tmp_path, r, here) is None for r in changed)
+    (tmp_path / "trajectory" / "B-s0" / "eval.csv").write_text("frames,version\n0,0\n")  # not finished
+    assert ex.equivalent_run(tmp_path, record, here) is None
 
 
 @pytest.mark.parametrize("args, message", [
