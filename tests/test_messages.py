@@ -131,3 +131,17 @@ def test_protocol_doc_is_current():
 
     doc = (Path(__file__).resolve().parents[1] / "docs" / "protocol.md").read_text()
     assert m.protocol_markdown() in doc, "regenerate docs/protocol.md from common.messages.protocol_markdown()"
+
+
+def test_metrics_doc_names_every_learner_and_evaluator_column():
+    from pathlib import Path
+
+    from services.evaluator import EvalConfig
+    from services.learner import METRIC_COLUMNS
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "metrics.md").read_text()
+    names = [c for c in METRIC_COLUMNS if "/" in c]
+    names += [c.replace("M3S3", "<s>").replace("_greedy", "_<p>").replace("_sampled", "_<p>")
+              for c in EvalConfig().columns() if c.startswith("eval/")]
+    missing = sorted({n for n in names if f"`{n}`" not in doc})
+    assert not missing, f"docs/metrics.md does not describe {missing}"
