@@ -204,6 +204,7 @@ def plot_curves(suite: dict, path: Path) -> Path:
                 if not len(curves):
                     continue
                 mean, lo, hi = stats.band(curves)
+                lo, hi = np.clip(lo, 0, 1), np.clip(hi, 0, 1)  # success and return lie in [0, 1]
                 ax.plot(grid, mean, color=colors[c["name"]], label=f"{c['label']} (n={len(curves)})")
                 ax.fill_between(grid, lo, hi, color=colors[c["name"]], alpha=0.15, linewidth=0)
                 h = _handover(suite, c["name"])
@@ -235,7 +236,7 @@ def plot_curves(suite: dict, path: Path) -> Path:
         ax.set_xlim(0, suite["budget"])
         ax.invert_yaxis()
         ax.set_xlabel("learner frames (schedule of the first seed; target in black)")
-    fig.suptitle(f"suite {suite['suite']}: mean and 95% interval over seeds; dashed: target training begins")
+    fig.suptitle(f"suite {suite['suite']}: mean and 95% interval over seeds (clipped to [0, 1]); dashed: target training begins")
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
