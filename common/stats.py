@@ -5,12 +5,14 @@ Pure functions over numpy arrays; `services/plots` reads the run folders and cal
 - Means over seeds carry a two-sided 95% Student-t interval (`mean_ci`): with the 3 to 10
   seeds of an RL comparison, a percentile bootstrap of the mean is too narrow (Colas et al.
   2018, "How many random seeds?", section 3).
-- Differences between two conditions are tested with a two-sided bootstrap test of the
-  difference of means, seeds resampled with replacement within each condition
-  (`bootstrap_diff`): the interval is the percentile interval of the resampled differences;
-  the p-value comes from resampling both conditions after shifting each to the pooled mean,
-  i.e. under the null hypothesis of equal means (Efron and Tibshirani 1993, "An Introduction
-  to the Bootstrap", algorithm 16.2).
+- Differences between two conditions (`diff_test`): the 95% interval is the percentile
+  interval of bootstrap resampled differences of means, seeds resampled with replacement
+  within each condition (Efron and Tibshirani 1993, "An Introduction to the Bootstrap");
+  the p-value is Welch's t-test. A bootstrap test of the means (their algorithm 16.2) was
+  the first choice, but with 3 seeds a condition's 27 resamples underestimate its spread and
+  the test rejected a true null 21% of the time at the 5% level (200 simulated normal pairs);
+  Welch's test keeps its level at any n >= 2 when the per-seed values are near normal.
+- `holm` corrects the p-values of one table for the number of tests in it (Holm 1979).
 """
 
 from __future__ import annotations
@@ -118,7 +120,7 @@ def frames_to_threshold(frames, values, threshold: float) -> float:
 
 @dataclass(frozen=True)
 class DiffTest:
-    """mean(a) - mean(b), its 95% bootstrap percentile interval and the two-sided bootstrap p-value."""
+    """mean(a) - mean(b), its 95% bootstrap percentile interval and Welch's two-sided p-value."""
 
     diff: float
     lo: float
@@ -129,26 +131,80 @@ class DiffTest:
         return self.p < alpha
 
 
-def bootstrap_diff(a, b, *, resamples: int = 10_000, seed: int = 0) -> DiffTest:
-    """Bootstrap test of mean(a) = mean(b) for two independent groups of per-seed values.
+def holm(pvalues) -> list[float]:
+    """Holm-Bonferroni adjusted p-values (Holm 1979), in the input order; NaN stays NaN.
 
-    Both groups need at least two finite values; the p-value is never below 1/(resamples+1).
+    The i-th smallest of m p-values becomes max over j <= i of min(1, (m - j + 1) p_(j)), so
+    "adjusted < alpha" controls the chance of any false positive among the m tests at alpha.
+    """
+    p = np.asarray(pvalues, float)
+    out = np.full(p.shape, math.nan)
+    finite = np.flatnonzero(np.isfinite(p))
+    order = finite[np.argsort(p[finite], kind="stable")]
+    m, running = len(order), 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * p[i]))
+        out[i] = running
+    return out.tolist()
+
+
+def _betacf(a: float, b: float, x: float) -> float:
+    """Continued fraction of the incomplete beta function, by the modified Lentz method."""
+    tiny = 1e-300
+    c, d = 1.0, 1.0 - (a + b) * x / (a + 1.0)
+    d = 1.0 / (d if abs(d) > tiny else tiny)
+    h = d
+    for m in range(1, 300):
+        for aa in (m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m)),
+                   -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1))):
+            d = 1.0 + aa * d
+            d = 1.0 / (d if abs(d) > tiny else tiny)
+            c = 1.0 + aa / c
+            c = c if abs(c) > tiny else tiny
+            h *= d * c
+        if abs(d * c - 1.0) < 1e-14:
+            break
+    return h
+
+
+def betainc(a: float, b: float, x: float) -> float:
+    """The regularised incomplete beta function I_x(a, b) (numpy has none, scipy is not a dependency)."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    front = math.exp(math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x))
+    if x < (a + 1.0) / (a + b + 2.0):
+        return front * _betacf(a, b, x) / a
+    return 1.0 - front * _betacf(b, a, 1.0 - x) / b
+
+
+def t_two_sided_p(t: float, df: float) -> float:
+    """P(|T| >= |t|) for Student's T with `df` (> 0, not necessarily whole) degrees of freedom."""
+    return betainc(df / 2.0, 0.5, df / (df + t * t))
+
+
+def welch_p(a, b) -> float:
+    """Two-sided p-value of Welch's t-test of mean(a) = mean(b) (Welch 1947)."""
+    va, vb = np.var(a, ddof=1) / len(a), np.var(b, ddof=1) / len(b)
+    diff = float(np.mean(a) - np.mean(b))
+    if va + vb == 0.0:  # no spread in either condition: only equal means are compatible
+        return 1.0 if diff == 0.0 else 0.0
+    df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
+    return t_two_sided_p(diff / math.sqrt(va + vb), df)
+
+
+def diff_test(a, b, *, resamples: int = 10_000, seed: int = 0) -> DiffTest:
+    """mean(a) - mean(b) for two independent groups of per-seed values: bootstrap interval, Welch p.
+
+    Both groups need at least two finite values, else the interval and p are NaN.
     """
     a, b = np.asarray(a, float), np.asarray(b, float)
     a, b = a[np.isfinite(a)], b[np.isfinite(b)]
     if len(a) < 2 or len(b) < 2:
         return DiffTest(float(a.mean() - b.mean()) if len(a) and len(b) else math.nan, math.nan, math.nan, math.nan)
     rng = np.random.default_rng(seed)
-    observed = a.mean() - b.mean()
-
-    def resampled_diffs(x, y):  # resamples x (len(x)) and y (len(y)) with replacement
-        return (x[rng.integers(0, len(x), (resamples, len(x)))].mean(axis=1)
-                - y[rng.integers(0, len(y), (resamples, len(y)))].mean(axis=1))
-
-    diffs = resampled_diffs(a, b)
+    diffs = (a[rng.integers(0, len(a), (resamples, len(a)))].mean(axis=1)
+             - b[rng.integers(0, len(b), (resamples, len(b)))].mean(axis=1))
     lo, hi = np.percentile(diffs, [2.5, 97.5])
-    pooled = np.concatenate([a, b]).mean()
-    null = resampled_diffs(a - a.mean() + pooled, b - b.mean() + pooled)
-    extreme = np.sum(np.abs(null) >= abs(observed) - 1e-12)
-    p = (extreme + 1) / (resamples + 1)
-    return DiffTest(float(observed), float(lo), float(hi), float(p))
+    return DiffTest(float(a.mean() - b.mean()), float(lo), float(hi), welch_p(a, b))

@@ -135,25 +135,34 @@ def results_markdown(suite: dict, policy: str = "sampled", resamples: int = 10_0
         lines.append(f"| {labels[name]} | {n} | " + " | ".join(cells) + " |")
     lines += ["", f"## Differences from {labels[base]}", "",
               "| condition | " + " | ".join(k[1] for k in keys) + " |", "|---|" + "---|" * len(keys)]
-    for name, m in metrics.items():
+    tests = {(name, key): stats.diff_test(m.get(key, []), metrics[base].get(key, []), resamples=resamples)
+             for name, m in metrics.items() if name != base for key, _, _ in keys}
+    adjusted = dict(zip(tests, stats.holm([t.p for t in tests.values()])))
+    for name in metrics:
         if name == base:
             continue
         cells = []
         for key, _, frames in keys:
-            t = stats.bootstrap_diff(m.get(key, []), metrics[base].get(key, []), resamples=resamples)
+            t, p_holm = tests[name, key], adjusted[name, key]
             if not math.isfinite(t.p):
                 cells.append("n/a (needs 2 seeds each)")
                 continue
             sign = "+" if t.diff >= 0 else ""
             cells.append(f"{sign}{_fmt(t.diff, frames)} [{_fmt(t.lo, frames)}, {_fmt(t.hi, frames)}], "
-                         f"p{'<0.001' if t.p < 0.001 else f'={t.p:.3f}'}{' **significant**' if t.significant() else ''}")
+                         f"p{_p(t.p)}, Holm p{_p(p_holm)}{' **significant**' if p_holm < 0.05 else ''}")
         lines.append(f"| {labels[name]} | " + " | ".join(cells) + " |")
-    lines += ["", "Test: two-sided bootstrap test of the difference of means over seeds (seeds resampled with "
-              f"replacement within each condition, {resamples:,} resamples; interval: percentile; p-value: both "
-              "conditions shifted to the pooled mean, Efron and Tibshirani 1993, alg. 16.2); significant at p < 0.05, "
-              "not corrected for multiple comparisons. Frames to a threshold: first crossing, linearly interpolated "
+    lines += ["", "Difference of means over seeds [95% bootstrap percentile interval, seeds resampled with "
+              f"replacement within each condition, {resamples:,} resamples], then the two-sided p-value of Welch's "
+              "t-test and the same after Holm's correction over the "
+              f"{sum(math.isfinite(t.p) for t in tests.values())} tests of this table; significant: Holm p < 0.05. "
+              "(A bootstrap test is not used for p: with 3 seeds it rejects a true null about 1 time in 5.) "
+              "Frames to a threshold: first crossing, linearly interpolated "
               "between evaluations; a seed that never reaches it counts as the budget (a lower bound).", ""]
     return "\n".join(lines)
+
+
+def _p(p: float) -> str:
+    return "<0.001" if p < 0.001 else f"={p:.3f}"
 
 
 def _colors(suite: dict) -> dict[str, tuple]:

@@ -67,29 +67,64 @@ def test_on_grid_reads_curves_at_the_marks_and_nothing_outside():
 def test_a_known_difference_is_significant():
     rng = np.random.default_rng(1)
     better, baseline = rng.normal(0.8, 0.05, 5), rng.normal(0.3, 0.05, 5)
-    t = stats.bootstrap_diff(better, baseline)
+    t = stats.diff_test(better, baseline)
     assert t.significant() and t.p < 0.01
     assert t.lo < 0.5 < t.hi and t.lo > 0  # the interval holds the true difference, not 0
     assert t.diff == pytest.approx(better.mean() - baseline.mean())
-    assert stats.bootstrap_diff(baseline, better).diff < 0 and stats.bootstrap_diff(baseline, better).significant()
+    assert stats.diff_test(baseline, better).diff < 0 and stats.diff_test(baseline, better).significant()
 
 
 def test_no_difference_is_not_significant():
     rng = np.random.default_rng(2)
     a, b = rng.normal(0.5, 0.1, 5), rng.normal(0.5, 0.1, 5)
-    t = stats.bootstrap_diff(a, b)
+    t = stats.diff_test(a, b)
     assert not t.significant() and t.lo < 0 < t.hi
-    same = stats.bootstrap_diff([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    same = stats.diff_test([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     assert same.p == 1.0 and same.diff == 0.0
 
 
-def test_the_false_positive_rate_is_near_the_level():
+@pytest.mark.parametrize("n", [3, 8])
+def test_the_false_positive_rate_is_near_the_level(n):
     rng = np.random.default_rng(3)
-    hits = sum(stats.bootstrap_diff(rng.normal(0, 1, 8), rng.normal(0, 1, 8), resamples=2000, seed=i).significant()
-               for i in range(200))
-    assert 2 <= hits <= 24, hits  # 5% of 200 is 10; the bootstrap is a little liberal with 8 seeds
+    hits = sum(stats.diff_test(rng.normal(0, 1, n), rng.normal(0, 1, n), resamples=200, seed=i).significant()
+               for i in range(400))
+    assert 6 <= hits <= 34, hits  # 5% of 400 is 20 (a bootstrap test made 21% at n = 3)
+
+
+def test_t_p_values_match_the_t_table():
+    # The two-sided 5% points of the table in t975 (and the normal's 1.96) give p = 0.05.
+    for df in (1, 2, 4, 10, 30):
+        assert stats.t_two_sided_p(stats.t975(df), df) == pytest.approx(0.05, abs=5e-4)
+    assert stats.t_two_sided_p(1.959964, 1e7) == pytest.approx(0.05, abs=1e-5)
+    assert stats.t_two_sided_p(0.0, 3.5) == pytest.approx(1.0) and stats.t_two_sided_p(-50.0, 2.5) < 1e-3
+    assert stats.betainc(2.0, 3.0, 0.4) == pytest.approx(0.5248)  # 6x^2 - 8x^3 + 3x^4 at 0.4
+
+
+def test_welch_p_is_welchs_test():
+    # a = [1, 2, 3], b = [2, 4, 6, 8]: t = -2 / sqrt(1/3 + 20/12) = -1.4142, df = 4 / (1/18 + 25/36) ... by hand:
+    va, vb = 1.0 / 3, (20.0 / 3) / 4
+    df = (va + vb) ** 2 / (va ** 2 / 2 + vb ** 2 / 3)
+    assert stats.welch_p([1, 2, 3], [2, 4, 6, 8]) == pytest.approx(stats.t_two_sided_p(-3.0 / math.sqrt(va + vb), df))
+    assert stats.welch_p([1, 1], [1, 1]) == 1.0 and stats.welch_p([1, 1], [2, 2]) == 0.0
 
 
 def test_bootstrap_needs_two_seeds_per_condition():
-    t = stats.bootstrap_diff([0.5], [0.1, 0.2])
+    t = stats.diff_test([0.5], [0.1, 0.2])
     assert t.diff == pytest.approx(0.35) and math.isnan(t.p) and not t.significant()
+
+
+def test_holm_adjusts_by_rank_and_keeps_the_order():
+    # Sorted 0.005, 0.01, 0.03, 0.04 (m = 4): x4, x3, x2, x1 -> 0.02, 0.03, 0.06, 0.04 -> monotone 0.06.
+    out = stats.holm([0.01, 0.04, 0.03, 0.005, math.nan])
+    assert out[:4] == pytest.approx([0.03, 0.06, 0.06, 0.02]) and math.isnan(out[4])
+    assert stats.holm([0.5, 0.9]) == pytest.approx([1.0, 1.0]) and stats.holm([]) == []
+
+
+def test_holm_keeps_the_chance_of_any_false_positive_in_a_table_near_the_level():
+    rng = np.random.default_rng(4)
+    tables = [[stats.welch_p(rng.normal(0, 1, 3), rng.normal(0, 1, 3)) for _ in range(12)] for _ in range(200)]
+    raw = sum(min(p) < 0.05 for p in tables)
+    corrected = sum(min(stats.holm(p)) < 0.05 for p in tables)
+    # Uncorrected, over a quarter of the tables show a "difference" (Welch is a little conservative at
+    # n = 3, so fewer than 1 - 0.95^12 = 46%); corrected, at most about 5%.
+    assert raw >= 30 and corrected <= 20, (raw, corrected)
