@@ -23,7 +23,10 @@ run evaluates the target task on held-out seeds every BUDGET / 20 frames.
 Runs are `tscl up` child processes, `--jobs` at a time, each with its own router port on
 127.0.0.1 and its own folder `<out>/<suite>/<condition>-s<seed>/`. A finished run (its
 summary.json shows the budget reached) is skipped; an interrupted one continues from its
-checkpoint with `tscl up --resume`. When every run is done the suite is plotted.
+checkpoint with `tscl up --resume`. A run that a suite in the same `out` already finished with
+the same curriculum, seed, budget and options (the baseline is in all four suites, manual B at
+the default pacing too) is copied from there, not trained again. When every run is done the
+suite is plotted.
 """
 
 from __future__ import annotations
