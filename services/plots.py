@@ -108,6 +108,15 @@ def _fmt(x: float, frames: bool) -> str:
     return f"{x / 1e6:.2f}M" if frames and abs(x) >= 1e5 else (f"{x:,.0f}" if frames else f"{x:.3f}")
 
 
+def _frames_axis(ax, budget: int) -> None:
+    """x from 0 to the budget, ticks as 250K / 1.5M (full numbers overlap in narrow panels)."""
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
+
+    ax.set_xlim(0, budget)
+    ax.xaxis.set_major_locator(MaxNLocator(5))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: "0" if x == 0 else f"{x / 1e6:g}M" if x >= 1e6 else f"{x / 1e3:g}K"))
+
+
 def _est(e: stats.Estimate, frames: bool) -> str:
     return "n/a" if e.n == 0 else f"{_fmt(e.mean, frames)} [{_fmt(e.lo, frames)}, {_fmt(e.hi, frames)}]"
 
@@ -220,7 +229,7 @@ def plot_curves(suite: dict, path: Path) -> Path:
                 if h is not None:
                     ax.axvline(h, color=colors[c["name"]], linestyle="--", linewidth=1)
             ax.set_title(f"{target} {metric}, {policy} policy (held-out seeds)")
-            ax.set_xlim(0, suite["budget"])
+            _frames_axis(ax, suite["budget"])
             ax.set_ylabel(f"{metric} rate" if metric == "success" else "mean return")
             ax.grid(alpha=0.3)
             if i == 0 and j == 0:
@@ -242,7 +251,7 @@ def plot_curves(suite: dict, path: Path) -> Path:
                     ax.text((start + end) / 2, k, s, ha="center", va="center", fontsize=7,
                             color="black" if light else "white")
         ax.set_yticks(range(len(manual)), [c["label"] for c in manual], fontsize=8)
-        ax.set_xlim(0, suite["budget"])
+        _frames_axis(ax, suite["budget"])
         ax.invert_yaxis()
         ax.set_xlabel("learner frames (schedule of the first seed; target in black)")
     fig.suptitle(f"suite {suite['suite']}: mean and 95% interval over seeds (clipped to [0, 1]); dashed: target training begins")
@@ -281,14 +290,14 @@ def plot_segments(suite: dict, path: Path, policy: str = "sampled") -> Path | No
             lc = LineCollection(np.stack([pts[:-1], pts[1:]], axis=1), colors=[_subtask_color(seg_of(f), target) for f in grid[:-1]],
                                 linewidths=2)
             ax.add_collection(lc)
-        ax.set_xlim(0, suite["budget"])
+        _frames_axis(ax, suite["budget"])
         ax.set_ylim(-0.02, 1.02)
         ax.set_title(c["label"], fontsize=9)
         ax.set_xlabel("learner frames")
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel(f"{target} success ({policy})")
     handles = [plt.Line2D([], [], color=_subtask_color(s, target), linewidth=2, label=s) for s in SUBTASK_ORDER]
-    fig.legend(handles=handles, loc="lower center", ncol=9, fontsize=8, bbox_to_anchor=(0.5, -0.08))
+    fig.legend(handles=handles, loc="lower center", ncol=9, fontsize=8, bbox_to_anchor=(0.5, -0.14))
     fig.suptitle(f"suite {suite['suite']}: colour = subtask being trained (target {target} in black)")
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
@@ -320,6 +329,7 @@ def plot_teacher(suite: dict, path: Path, bins: int = 40) -> Path | None:
         h = _handover(suite, c["name"])
         if h is not None:
             ax.axvline(h, color="white", linestyle="--", linewidth=1)
+        _frames_axis(ax, suite["budget"])
         ax.set_title(f"{c['label']}: share of decisions per subtask ({int(counts.sum()):,} decisions)", fontsize=9)
         fig.colorbar(im, ax=ax, fraction=0.03)
     axes[-1, 0].set_xlabel("learner frames")
