@@ -5,13 +5,12 @@ Pure functions over numpy arrays; `services/plots` reads the run folders and cal
 - Means over seeds carry a two-sided 95% Student-t interval (`mean_ci`): with the 3 to 10
   seeds of an RL comparison, a percentile bootstrap of the mean is too narrow (Colas et al.
   2018, "How many random seeds?", section 3).
-- Differences between two conditions (`diff_test`): the 95% interval is the percentile
-  interval of bootstrap resampled differences of means, seeds resampled with replacement
-  within each condition (Efron and Tibshirani 1993, "An Introduction to the Bootstrap");
-  the p-value is Welch's t-test. A bootstrap test of the means (their algorithm 16.2) was
-  the first choice, but with 3 seeds a condition's 27 resamples underestimate its spread and
-  the test rejected a true null 21% of the time at the 5% level (200 simulated normal pairs);
-  Welch's test keeps its level at any n >= 2 when the per-seed values are near normal.
+- Differences between two conditions are Welch's t-test and its 95% interval (`diff_test`):
+  the t interval, like the means', because with 3 seeds the bootstrap is too narrow. A
+  bootstrap test of the means (Efron and Tibshirani 1993, algorithm 16.2) was the first
+  choice, but with 3 seeds a condition has only 27 resamples, and the test rejected a true
+  null 21% of the time at the 5% level (200 simulated normal pairs); Welch's test keeps its
+  level at any n >= 2 when the per-seed values are near normal.
 - `holm` corrects the p-values of one table for the number of tests in it (Holm 1979).
 """
 
@@ -120,7 +119,7 @@ def frames_to_threshold(frames, values, threshold: float) -> float:
 
 @dataclass(frozen=True)
 class DiffTest:
-    """mean(a) - mean(b), its 95% bootstrap percentile interval and Welch's two-sided p-value."""
+    """mean(a) - mean(b), its 95% Welch interval and Welch's two-sided p-value."""
 
     diff: float
     lo: float
@@ -184,27 +183,32 @@ def t_two_sided_p(t: float, df: float) -> float:
     return betainc(df / 2.0, 0.5, df / (df + t * t))
 
 
-def welch_p(a, b) -> float:
-    """Two-sided p-value of Welch's t-test of mean(a) = mean(b) (Welch 1947)."""
-    va, vb = np.var(a, ddof=1) / len(a), np.var(b, ddof=1) / len(b)
-    diff = float(np.mean(a) - np.mean(b))
-    if va + vb == 0.0:  # no spread in either condition: only equal means are compatible
-        return 1.0 if diff == 0.0 else 0.0
-    df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
-    return t_two_sided_p(diff / math.sqrt(va + vb), df)
+def t_quantile(p: float, df: float) -> float:
+    """The t > 0 with P(|T| >= t) = p for Student's T with `df` degrees of freedom (by bisection)."""
+    lo, hi = 0.0, 1.0
+    while t_two_sided_p(hi, df) > p:
+        hi *= 2.0
+    for _ in range(100):
+        mid = (lo + hi) / 2.0
+        lo, hi = (mid, hi) if t_two_sided_p(mid, df) > p else (lo, mid)
+    return (lo + hi) / 2.0
 
 
-def diff_test(a, b, *, resamples: int = 10_000, seed: int = 0) -> DiffTest:
-    """mean(a) - mean(b) for two independent groups of per-seed values: bootstrap interval, Welch p.
+def diff_test(a, b, alpha: float = 0.05) -> DiffTest:
+    """Welch's t-test (Welch 1947) of mean(a) = mean(b), two independent groups of per-seed values.
 
-    Both groups need at least two finite values, else the interval and p are NaN.
+    Both groups need at least two finite values, else the interval and p are NaN. The interval
+    excludes 0 exactly when p < alpha.
     """
     a, b = np.asarray(a, float), np.asarray(b, float)
     a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    diff = float(a.mean() - b.mean()) if len(a) and len(b) else math.nan
     if len(a) < 2 or len(b) < 2:
-        return DiffTest(float(a.mean() - b.mean()) if len(a) and len(b) else math.nan, math.nan, math.nan, math.nan)
-    rng = np.random.default_rng(seed)
-    diffs = (a[rng.integers(0, len(a), (resamples, len(a)))].mean(axis=1)
-             - b[rng.integers(0, len(b), (resamples, len(b)))].mean(axis=1))
-    lo, hi = np.percentile(diffs, [2.5, 97.5])
-    return DiffTest(float(a.mean() - b.mean()), float(lo), float(hi), welch_p(a, b))
+        return DiffTest(diff, math.nan, math.nan, math.nan)
+    va, vb = np.var(a, ddof=1) / len(a), np.var(b, ddof=1) / len(b)
+    if va + vb == 0.0:  # no spread in either condition: only equal means are compatible
+        return DiffTest(diff, diff, diff, 1.0 if diff == 0.0 else 0.0)
+    df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
+    se = math.sqrt(va + vb)
+    half = t_quantile(alpha, df) * se
+    return DiffTest(diff, diff - half, diff + half, t_two_sided_p(diff / se, df))

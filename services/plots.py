@@ -12,7 +12,7 @@ experiment.json and teacher_decisions.jsonl) and writes, next to suite.json:
 - `<suite>_teacher.png` (suites with teachers): per teacher, the share of decisions that chose
   each subtask in each frame bin, pooled over seeds.
 - `<suite>_results.md`: final success, AUC, frames to 25% and 50% success with 95% intervals,
-  and the differences from the baseline with a bootstrap test (common.stats).
+  and the differences from the baseline with Welch's t-test and Holm's correction (common.stats).
 
 The statistics are those of `common.stats`; this module reads files and draws.
 """
@@ -121,7 +121,7 @@ def _est(e: stats.Estimate, frames: bool) -> str:
     return "n/a" if e.n == 0 else f"{_fmt(e.mean, frames)} [{_fmt(e.lo, frames)}, {_fmt(e.hi, frames)}]"
 
 
-def results_markdown(suite: dict, policy: str = "sampled", resamples: int = 10_000) -> str:
+def results_markdown(suite: dict, policy: str = "sampled") -> str:
     """The suite's results table (markdown) on the target task's success with `policy`."""
     metrics = condition_metrics(suite, policy)
     labels = {c["name"]: c["label"] for c in suite["conditions"]}
@@ -144,7 +144,7 @@ def results_markdown(suite: dict, policy: str = "sampled", resamples: int = 10_0
         lines.append(f"| {labels[name]} | {n} | " + " | ".join(cells) + " |")
     lines += ["", f"## Differences from {labels[base]}", "",
               "| condition | " + " | ".join(k[1] for k in keys) + " |", "|---|" + "---|" * len(keys)]
-    tests = {(name, key): stats.diff_test(m.get(key, []), metrics[base].get(key, []), resamples=resamples)
+    tests = {(name, key): stats.diff_test(m.get(key, []), metrics[base].get(key, []))
              for name, m in metrics.items() if name != base for key, _, _ in keys}
     adjusted = dict(zip(tests, stats.holm([t.p for t in tests.values()])))
     for name in metrics:
@@ -160,11 +160,10 @@ def results_markdown(suite: dict, policy: str = "sampled", resamples: int = 10_0
             cells.append(f"{sign}{_fmt(t.diff, frames)} [{_fmt(t.lo, frames)}, {_fmt(t.hi, frames)}], "
                          f"p{_p(t.p)}, Holm p{_p(p_holm)}{' **significant**' if p_holm < 0.05 else ''}")
         lines.append(f"| {labels[name]} | " + " | ".join(cells) + " |")
-    lines += ["", "Difference of means over seeds [95% bootstrap percentile interval, seeds resampled with "
-              f"replacement within each condition, {resamples:,} resamples], then the two-sided p-value of Welch's "
-              "t-test and the same after Holm's correction over the "
+    lines += ["", "Difference of means over seeds [95% Welch interval], the two-sided p-value of Welch's t-test, "
+              "and the same after Holm's correction over the "
               f"{sum(math.isfinite(t.p) for t in tests.values())} tests of this table; significant: Holm p < 0.05. "
-              "(A bootstrap test is not used for p: with 3 seeds it rejects a true null about 1 time in 5.) "
+              "(A bootstrap test is not used: with 3 seeds it rejects a true null about 1 time in 5.) "
               "Frames to a threshold: first crossing, linearly interpolated "
               "between evaluations; a seed that never reaches it counts as the budget (a lower bound).", ""]
     return "\n".join(lines)

@@ -78,7 +78,7 @@ def test_teacher_suite_writes_curves_choices_and_a_table(tmp_path):
     assert "significant" not in diff_rows["online"]
     assert rows["baseline (target only)"].split("|")[2].strip() == "4"
     assert "(4/4 reached)" in rows["manual B"]
-    assert "bootstrap" in table and "Welch" in table and "Holm" in table
+    assert "Welch interval" in table and "Holm" in table
 
 
 def test_metrics_of_a_run_follow_its_curve():

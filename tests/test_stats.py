@@ -86,8 +86,7 @@ def test_no_difference_is_not_significant():
 @pytest.mark.parametrize("n", [3, 8])
 def test_the_false_positive_rate_is_near_the_level(n):
     rng = np.random.default_rng(3)
-    hits = sum(stats.diff_test(rng.normal(0, 1, n), rng.normal(0, 1, n), resamples=200, seed=i).significant()
-               for i in range(400))
+    hits = sum(stats.diff_test(rng.normal(0, 1, n), rng.normal(0, 1, n)).significant() for _ in range(400))
     assert 6 <= hits <= 34, hits  # 5% of 400 is 20 (a bootstrap test made 21% at n = 3)
 
 
@@ -100,17 +99,25 @@ def test_t_p_values_match_the_t_table():
     assert stats.betainc(2.0, 3.0, 0.4) == pytest.approx(0.5248)  # 6x^2 - 8x^3 + 3x^4 at 0.4
 
 
-def test_welch_p_is_welchs_test():
-    # a = [1, 2, 3], b = [2, 4, 6, 8]: t = -2 / sqrt(1/3 + 20/12) = -1.4142, df = 4 / (1/18 + 25/36) ... by hand:
+def test_diff_test_is_welchs_test_with_its_interval():
+    # a = [1, 2, 3], b = [2, 4, 6, 8]: by hand, the variances of the means and Welch's df.
     va, vb = 1.0 / 3, (20.0 / 3) / 4
     df = (va + vb) ** 2 / (va ** 2 / 2 + vb ** 2 / 3)
-    assert stats.welch_p([1, 2, 3], [2, 4, 6, 8]) == pytest.approx(stats.t_two_sided_p(-3.0 / math.sqrt(va + vb), df))
-    assert stats.welch_p([1, 1], [1, 1]) == 1.0 and stats.welch_p([1, 1], [2, 2]) == 0.0
+    t = stats.diff_test([1, 2, 3], [2, 4, 6, 8])
+    assert t.diff == pytest.approx(-3.0) and t.p == pytest.approx(stats.t_two_sided_p(-3.0 / math.sqrt(va + vb), df))
+    assert t.hi - t.diff == pytest.approx(stats.t_quantile(0.05, df) * math.sqrt(va + vb)) and t.lo < t.diff < t.hi
+    assert stats.diff_test([1, 1], [1, 1]).p == 1.0 and stats.diff_test([1, 1], [2, 2]).p == 0.0
+    # The interval excludes 0 exactly when p < 0.05.
+    rng = np.random.default_rng(6)
+    for _ in range(200):
+        t = stats.diff_test(rng.normal(0, 1, 3), rng.normal(1.5, 1, 3))
+        assert (t.lo > 0 or t.hi < 0) == t.significant(), t
 
 
-def test_bootstrap_needs_two_seeds_per_condition():
-    t = stats.diff_test([0.5], [0.1, 0.2])
-    assert t.diff == pytest.approx(0.35) and math.isnan(t.p) and not t.significant()
+def test_t_quantile_inverts_the_p_value_and_matches_the_table():
+    for df in (1, 2, 3, 4, 10, 30):
+        assert stats.t_quantile(0.05, df) == pytest.approx(stats.t975(df), abs=1e-3)
+    assert stats.t_two_sided_p(stats.t_quantile(0.01, 2.7), 2.7) == pytest.approx(0.01)
 
 
 def test_holm_adjusts_by_rank_and_keeps_the_order():
@@ -122,7 +129,7 @@ def test_holm_adjusts_by_rank_and_keeps_the_order():
 
 def test_holm_keeps_the_chance_of_any_false_positive_in_a_table_near_the_level():
     rng = np.random.default_rng(4)
-    tables = [[stats.welch_p(rng.normal(0, 1, 3), rng.normal(0, 1, 3)) for _ in range(12)] for _ in range(200)]
+    tables = [[stats.diff_test(rng.normal(0, 1, 3), rng.normal(0, 1, 3)).p for _ in range(12)] for _ in range(200)]
     raw = sum(min(p) < 0.05 for p in tables)
     corrected = sum(min(stats.holm(p)) < 0.05 for p in tables)
     # Uncorrected, over a quarter of the tables show a "difference" (Welch is a little conservative at
