@@ -123,7 +123,8 @@ def _est(e: stats.Estimate, frames: bool) -> str:
 
 def results_markdown(suite: dict, policy: str = "sampled") -> str:
     """The suite's results table (markdown) on the target task's success with `policy`."""
-    metrics = condition_metrics(suite, policy)
+    planned = {r["condition"] for r in suite["runs"]}  # a suite run with --only plans some conditions
+    metrics = {c: m for c, m in condition_metrics(suite, policy).items() if c in planned}
     labels = {c["name"]: c["label"] for c in suite["conditions"]}
     base = suite["baseline"]
     keys = [("final", "final success", False), ("auc", "AUC (mean success)", False)] + [
