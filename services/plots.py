@@ -356,8 +356,8 @@ def plot_suite(suite_dir: Path, policy: str = "sampled") -> list[Path]:
 
 
 def suite_dirs(folder: Path) -> list[Path]:
-    """`folder` itself if it is a suite folder, else its suite subfolders."""
+    """`folder` itself if it is a suite folder, else every suite folder below it (results/scale0.1/pacing...)."""
     folder = Path(folder)
     if (folder / "suite.json").exists():
         return [folder]
-    return sorted(p.parent for p in folder.glob("*/suite.json"))
+    return sorted(p.parent for p in folder.rglob("suite.json"))

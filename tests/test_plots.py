@@ -147,3 +147,13 @@ def test_tscl_plot_bad_input_is_one_line_and_status_2(args, message):
 def test_tscl_plot_on_a_folder_without_suites(tmp_path):
     result = CliRunner().invoke(app, ["plot", str(tmp_path)])
     assert result.exit_code == 2 and "no suite.json" in result.output
+
+
+def test_suite_folders_are_found_at_any_depth(tmp_path):
+    for sub in ("scale0.1/pacing", "scale0.1/teacher", "scale0.3/trajectory"):
+        (tmp_path / sub).mkdir(parents=True)
+        (tmp_path / sub / "suite.json").write_text("{}")
+    assert plots.suite_dirs(tmp_path) == [tmp_path / "scale0.1/pacing", tmp_path / "scale0.1/teacher",
+                                          tmp_path / "scale0.3/trajectory"]
+    assert plots.suite_dirs(tmp_path / "scale0.3" / "trajectory") == [tmp_path / "scale0.3" / "trajectory"]
+    assert plots.suite_dirs(tmp_path / "scale0.3" / "trajectory" / "nothing") == []
