@@ -309,8 +309,9 @@ def copy_run(source: Path, run_dir: Path, record: dict) -> None:
     (run_dir / SPEC_NAME).write_text(json.dumps(copied, indent=1))
 
 
-def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> None:
-    """suite.json (what plots read) and one experiment.json per run folder."""
+def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> dict[str, dict]:
+    """suite.json (what plots read) and one experiment.json per run folder; returns the specs'
+    records by run id."""
     suite_dir = cfg.suite_dir
     suite_dir.mkdir(parents=True, exist_ok=True)
     manifest_path = suite_dir / SUITE_NAME
@@ -318,13 +319,14 @@ def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> None:
     options = cfg.run_options()
     if manifest_path.exists():  # seeds added later keep the earlier runs in the manifest
         runs = {r["id"]: r for r in json.loads(manifest_path.read_text()).get("runs", [])}
+    records = {}
     for spec in specs:
-        run = run_record(spec, options)
-        runs[spec.id] = run
+        run = records[spec.id] = runs[spec.id] = run_record(spec, options)
         (suite_dir / spec.id).mkdir(exist_ok=True)
         spec_path = suite_dir / spec.id / SPEC_NAME
-        if spec_path.exists():  # keep where a copied run came from
-            run = {**run, **{k: v for k, v in json.loads(spec_path.read_text()).items() if k == "copied_from"}}
+        earlier = json.loads(spec_path.read_text()) if spec_path.exists() else {}
+        if "copied_from" in earlier:  # keep where a copied run came from
+            run = {**run, "copied_from": earlier["copied_from"]}
         spec_path.write_text(json.dumps(run, indent=1))
     conds = conditions(cfg.suite, cfg.scale)
     manifest_path.write_text(json.dumps({
@@ -333,23 +335,22 @@ def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> None:
         "conditions": [dataclasses.asdict(c) for c in conds],
         "runs": sorted(runs.values(), key=lambda r: (r["seed"], [c.name for c in conds].index(r["condition"]))),
     }, indent=1))
+    return records
 
 
 def run(cfg: ExperimentConfig, stop: threading.Event) -> int:
     """Run (or resume) every run of the suite, `jobs` at a time; 0 when all are done, 1 otherwise."""
     specs = plan(cfg.suite, scale=cfg.scale, seeds=cfg.seeds, first_seed=cfg.first_seed, only=cfg.only)
-    write_manifest(cfg, specs)
+    records = write_manifest(cfg, specs)
     todo = [s for s in specs if not finished(cfg.suite_dir / s.id, s.frames)]
     if cfg.reuse:
-        options = cfg.run_options()
         for spec in list(todo):
             run_dir = cfg.suite_dir / spec.id
             if (run_dir / "checkpoint.pt").exists():
                 continue  # started here: resume it
-            record = run_record(spec, options)
-            source = equivalent_run(Path(cfg.out), record, run_dir)
+            source = equivalent_run(Path(cfg.out), records[spec.id], run_dir)
             if source is not None:
-                copy_run(source, run_dir, record)
+                copy_run(source, run_dir, records[spec.id])
                 todo.remove(spec)
                 log.info("%s is the same run as %s: copied its results", spec.id, source)
     log.info("suite %s: %d runs of %s frames, %d already done; %d at a time; folder %s", cfg.suite, len(specs),
