@@ -120,7 +120,7 @@ def bench_env(
     from rich.console import Console
     from rich.table import Table
 
-    from services.bench import MULTIROOM_ID, bench_env as measure
+    from lab.bench_env import MULTIROOM_ID, bench_env as measure
 
     results = measure(steps=steps, runs=runs, seed=seed)
     reference = next(r for r in results if r.name == MULTIROOM_ID).median
@@ -145,7 +145,7 @@ def bench_teacher(
     """Teacher decisions/s and episode-to-decision delay over zenoh (a router here, the teacher as a process)."""
     import json
 
-    from services.bench_teacher import BenchTeacherConfig, run as measure
+    from lab.bench_teacher import BenchTeacherConfig, run as measure
 
     with _CliError():
         cfg = BenchTeacherConfig(curricula=tuple(curriculum or ("online", "sampling")), episodes=episodes,
@@ -179,7 +179,7 @@ def bench_learner(
     envs: Annotated[int, typer.Option(help="Environments per recorded rollout.")] = 16,
 ) -> None:
     """The learner's maximum consumption rate, fed pre-recorded trajectories over zenoh (no workers)."""
-    from services.bench_learner import BenchLearnerConfig, run as measure
+    from lab.bench_learner import BenchLearnerConfig, run as measure
 
     with _CliError():
         cfg = BenchLearnerConfig(subtask=subtask, frames=frames, repeats=repeats, envs=envs)
@@ -215,7 +215,7 @@ def bench_train(
     import os
     import statistics
 
-    from services.bench_train import BenchTrainConfig, default_systems, run as measure
+    from lab.bench_train import BenchTrainConfig, default_systems, run as measure
 
     with _CliError():
         cfg = BenchTrainConfig(subtask=subtask, frames=frames, repeats=repeats, envs=envs, threads=threads,
@@ -560,7 +560,7 @@ def experiment(
     config: ConfigOpt = None,
 ):
     """Run one of the paper's comparisons over seeds (resumable: run it again to continue), then plot it."""
-    from services import experiment as experiment_service
+    from lab import experiment as experiment_service
 
     with _CliError():
         cfg = experiment_service.ExperimentConfig(
@@ -577,7 +577,7 @@ def plot(
     policy: Annotated[str, typer.Option("--policy", help="Policy of the segments figure and the table: sampled or greedy.")] = "sampled",
 ):
     """Learning curves like the paper's figs. 4-7 and a results table (markdown) for each suite in FOLDER."""
-    from services import plots
+    from lab import plots
 
     with _CliError():
         if policy not in ("sampled", "greedy"):

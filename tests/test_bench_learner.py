@@ -2,7 +2,7 @@
 
 import pytest
 
-from services.bench_learner import BenchLearnerConfig, record, run
+from lab.bench_learner import BenchLearnerConfig, record, run
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
 

@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cli import app
-from services import experiment as ex
+from lab import experiment as ex
 from tests.conftest import wait_for
 
 B = ["M1S1", "M2S1", "M2S2", "M3S2", "M3S3"]

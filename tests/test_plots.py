@@ -15,8 +15,8 @@ import pytest
 from typer.testing import CliRunner
 
 from cli import app
-from services import experiment as ex
-from services import plots
+from lab import experiment as ex
+from lab import plots
 from services.evaluator import EvalConfig
 
 SCALE = 0.01  # budget 50K frames, evaluated every 2.5K

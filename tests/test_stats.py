@@ -1,4 +1,4 @@
-"""common.stats on hand-made curves and synthetic seeds with a known (or no) difference."""
+"""lab.stats on hand-made curves and synthetic seeds with a known (or no) difference."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from common import stats
+from lab import stats
 
 
 def test_mean_ci_is_the_t_interval():

@@ -4,7 +4,7 @@ Every system trains the same model (`common.model.ACModel`, default `ModelConfig
 subtask for the same frames with the same A2C hyper-parameters (`common.a2c.A2CConfig`):
 - `up sync|async xN`: the distributed system, exactly `tscl up --no-progress` (embedded router,
   learner, N workers of `envs` environments, or M with `up-sync-2xM`) on a free loopback port;
-- `local`: the single-process reference `services.local.train_local` (`envs` environments);
+- `local`: the single-process reference `lab.local.train_local` (`envs` environments);
 - `torch-ac`: torch_ac.A2CAlgo on its ParallelEnv of `torch_ac_procs` processes, our model
   behind a small adapter, one update per `frames_per_env` x procs frames.
 
@@ -226,7 +226,7 @@ def _measure_up(cfg: BenchTrainConfig, mode: str, workers: int, envs: int) -> tu
 
 def _measure_child(cfg: BenchTrainConfig, system: str) -> tuple[float, float, float, dict]:
     """Run `system` (local or torch-ac) in a fresh interpreter (`_child`), which prints its result."""
-    cmd = [sys.executable, "-c", "import services.bench_train as b; b._child()", system, json.dumps(asdict(cfg))]
+    cmd = [sys.executable, "-c", "import lab.bench_train as b; b._child()", system, json.dumps(asdict(cfg))]
     proc, out, wall, peaks = _run_tree(cmd, system, cfg.timeout_s)
     result = json.loads(next(line for line in reversed(out.splitlines()) if line.startswith("{")))  # stderr is merged in
     peaks_by_role = peaks.by_role(lambda pid, ppid, cmdline: "main" if pid == proc.pid else "env")
@@ -242,7 +242,7 @@ def _child() -> None:
     torch.set_num_threads(cfg.threads)
     torch.set_num_interop_threads(1)
     if system == "local":
-        from services.local import train_local
+        from lab.local import train_local
 
         _, stats = train_local(subtask=cfg.subtask, frames=cfg.frames, envs=cfg.envs, seed=cfg.seed)
         print(json.dumps({"fps": stats["fps"], "success": stats["recent_success"]}))

@@ -12,9 +12,9 @@ experiment.json and teacher_decisions.jsonl) and writes, next to suite.json:
 - `<suite>_teacher.png` (suites with teachers): per teacher, the share of decisions that chose
   each subtask in each frame bin, pooled over seeds.
 - `<suite>_results.md`: final success, AUC, frames to 25% and 50% success with 95% intervals,
-  and the differences from the baseline with Welch's t-test and Holm's correction (common.stats).
+  and the differences from the baseline with Welch's t-test and Holm's correction (lab.stats).
 
-The statistics are those of `common.stats`; this module reads files and draws.
+The statistics are those of `lab.stats`; this module reads files and draws.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common import stats
+from lab import stats
 
 THRESHOLDS = (0.25, 0.5)
 SUBTASK_ORDER = ("M1S1", "M2S1", "M3S1", "M1S2", "M2S2", "M3S2", "M1S3", "M2S3", "M3S3")

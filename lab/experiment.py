@@ -402,7 +402,7 @@ def run(cfg: ExperimentConfig, stop: threading.Event) -> int:
         log.error("suite %s: %d runs failed: %s (run the same command again to resume them)", cfg.suite, len(failed),
                   ", ".join(failed))
     if cfg.plot:
-        from services.plots import plot_suite
+        from lab.plots import plot_suite
 
         for path in plot_suite(cfg.suite_dir):
             log.info("wrote %s", path)

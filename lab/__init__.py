@@ -1,0 +1,1 @@
+"""The research tools: benchmarks, experiments, statistics and plots (the runtime is `services/`)."""
