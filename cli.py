@@ -204,7 +204,7 @@ def bench_train(
     subtask: Annotated[str, typer.Option(help="Subtask every system trains on.")] = "M1S1",
     frames: Annotated[int, typer.Option(help="Frames each system trains on per repeat.")] = 100_000,
     repeats: Annotated[int, typer.Option(help="Repeats of each system, interleaved; medians are shown.")] = 3,
-    system: Annotated[Optional[list[str]], typer.Option("--system", help="up-<sync|async>-<workers>[x<envs per worker>], local or torch-ac (repeatable; default all).")] = None,
+    system: Annotated[Optional[list[str]], typer.Option("--system", help="up-<sync|pipelined|async>-<workers>[x<envs per worker>], local or torch-ac (repeatable; default all).")] = None,
     envs: Annotated[int, typer.Option(help="Environments per worker and in the local reference.")] = 16,
     torch_ac_procs: Annotated[int, typer.Option(help="torch-ac's env processes.")] = 16,
     threads: Annotated[int, typer.Option(help="torch threads of every training and acting process.")] = 1,
@@ -250,6 +250,59 @@ def bench_train(
     Console().print(memory)
 
 
+@bench_app.command("learn")
+def bench_learn(
+    task: Annotated[Optional[list[str]], typer.Option("--task", help="SUBTASK:THRESHOLDS, success on held-out seeds (repeatable; default M1S1:0.5,0.8 and M2S1:0.5).")] = None,
+    system: Annotated[Optional[list[str]], typer.Option("--system", help="up or torch-ac (repeatable; default both).")] = None,
+    seeds: Annotated[int, typer.Option(help="Seeds per system and task; medians are shown.")] = 2,
+    eval_every: Annotated[int, typer.Option(help="Frames between evaluated snapshots.")] = 50_000,
+    episodes: Annotated[int, typer.Option(help="Held-out episodes per evaluation (sampled policy).")] = 200,
+    max_frames: Annotated[int, typer.Option(help="Frames after which a run stops, threshold or not.")] = 2_000_000,
+    config: ConfigOpt = None,
+    out: Annotated[Optional[Path], typer.Option("--out", help="Also append every run as a JSON line to this file.")] = None,
+) -> None:
+    """Frames and seconds until held-out success passes each threshold: tscl up against torch-ac's A2C."""
+    import os
+
+    from lab.bench_learn import BenchLearnConfig, run as measure, run_to_json, summarise
+
+    with _CliError():
+        cfg = BenchLearnConfig(tasks=tuple(task or BenchLearnConfig.tasks), systems=tuple(system or BenchLearnConfig.systems),
+                               seeds=seeds, eval_every=eval_every, episodes=episodes, max_frames=max_frames,
+                               config=_str(config))
+    load = os.getloadavg()
+
+    def log(r) -> None:
+        reached = ", ".join(f"{t}: {f'{v[0]:,} frames / {v[1]:.0f} s' if v else 'not reached'}" for t, v in r.reached.items())
+        typer.echo(f"{r.system} {r.subtask} seed {r.seed}: {reached}; {r.fps:,.0f} frames/s, "
+                   f"{r.cpu_per_kframe:.2f} CPU-s per 1K frames", err=True)
+        if out is not None:
+            with open(out, "a") as f:
+                f.write(run_to_json(r) + "\n")
+
+    rows = summarise(measure(cfg, log))
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"time to skill: held-out success (sampled, {episodes} episodes every {eval_every:,} frames), "
+                        f"median of {seeds} seed(s); load average {load[0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the end")
+    for column in ("subtask", "success", "system", "reached", "frames", "seconds", "frames vs torch-ac",
+                   "seconds vs torch-ac", "frames/s", "CPU-s / 1K frames"):
+        table.add_column(column, justify="left" if column in ("subtask", "system") else "right")
+    peer = {(r["subtask"], r["threshold"]): r for r in rows if r["system"] == "torch-ac"}
+
+    def ratio(r, key):
+        p = peer.get((r["subtask"], r["threshold"]))
+        return f"{p[key] / r[key]:.2f}x fewer" if p and p[key] and r[key] and r["system"] != "torch-ac" else "-"
+
+    for r in rows:
+        table.add_row(r["subtask"], f"{r['threshold']:.0%}", r["system"], f"{r['reached']}/{r['seeds']}",
+                      f"{r['frames']:,.0f}" if r["frames"] is not None else "not reached",
+                      f"{r['seconds']:.0f}" if r["seconds"] is not None else "-", ratio(r, "frames"), ratio(r, "seconds"),
+                      f"{r['fps']:,.0f}", f"{r['cpu_per_kframe']:.2f}")
+    Console().print(table)
+
+
 # ---------------------------------------------------------------------------------------
 # services: up, router, learner, worker, teacher, monitor, evaluate
 # ---------------------------------------------------------------------------------------
@@ -261,7 +314,7 @@ ConnectOpt = Annotated[Optional[list[str]], typer.Option("--connect", help="zeno
 ZenohConfigOpt = Annotated[Optional[Path], typer.Option("--zenoh-config", help="zenoh JSON5 config file (TLS, auth, access control).")]
 ConfigOpt = Annotated[Optional[Path], typer.Option("--config", help="TOML file with tables up, learner, worker, teacher, curriculum, eval, model, a2c, zenoh.")]
 RunDirOpt = Annotated[Optional[Path], typer.Option("--run-dir", help="Run folder for checkpoints, logs and metrics.")]
-ModeOpt = Annotated[Optional[str], typer.Option("--mode", help="sync (true A2C rounds) or async (V-trace).")]
+ModeOpt = Annotated[Optional[str], typer.Option("--mode", help="sync (true A2C rounds), pipelined (rounds one version behind, V-trace) or async (V-trace).")]
 SeedOpt = Annotated[Optional[int], typer.Option("--seed", help="Seed of weights, reset seeds and teacher.")]
 ResumeOpt = Annotated[Optional[bool], typer.Option("--resume/--no-resume", help="Continue from the run folder's saved state.")]
 SubtaskOpt = Annotated[Optional[str], typer.Option("--subtask", help="Subtask id M1S1..M3S3 (workers run it until a teacher assigns one).")]
@@ -569,6 +622,27 @@ def experiment(
             config=_str(config), plot=plot, reuse=reuse)
     with _CliError():
         raise typer.Exit(experiment_service.main(cfg))
+
+
+@app.command()
+def sweep(
+    file: Annotated[Path, typer.Argument(help="Sweep file: [sweep] options, [base.TABLE] and [settings.NAME.TABLE] (see lab/sweeps/).")],
+    out: Annotated[Path, typer.Option("--out", help="Folder of runs.jsonl, table.md, sweep.png and the settings' configs.")] = Path("results/sweep"),
+    only: Annotated[Optional[list[str]], typer.Option("--only", help="Settings to run (repeatable; default all).")] = None,
+) -> None:
+    """Settings of tscl up compared by frames and seconds to held-out success (resumable: run it again to go on)."""
+    from lab import sweep as sweep_lab
+
+    with _CliError():
+        sweep_lab.load_sweep(file)
+
+    def log(r) -> None:
+        reached = ", ".join(f"{t}: {f'{v[0]:,} frames / {v[1]:.0f} s' if v else 'not reached'}" for t, v in r["reached"].items())
+        typer.echo(f"{r['setting']} {r['subtask']} seed {r['seed']}: {reached}; {r['fps']:,.0f} frames/s", err=True)
+
+    with _CliError():
+        sweep_lab.run(file, out, only=tuple(only or ()), log=log)
+    typer.echo((out / "table.md").read_text())
 
 
 @app.command()

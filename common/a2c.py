@@ -44,6 +44,8 @@ class A2CConfig:
     """Adam epsilon, > 0."""
     frames_per_env: int = 5
     """Steps each worker env collects per rollout (T), >= 1."""
+    normalize_advantages: bool = False
+    """Scale each update's advantages to mean 0, standard deviation 1."""
     vtrace_rho_bar: float = 1.0
     """V-trace clip on the importance weight in the TD error and policy gradient, > 0."""
     vtrace_c_bar: float = 1.0
@@ -229,6 +231,8 @@ def update(model: nn.Module, optimizer: torch.optim.Optimizer, rollout: Rollout,
         else:
             advantages, returns = gae(rewards, values, dones, last_value, cfg.gamma,
                                       cfg.gae_lambda)
+    if cfg.normalize_advantages:
+        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
     loss, loss_stats = a2c_loss(dist, values, actions, advantages, returns, cfg)
     optimizer.zero_grad()
     loss.backward()

@@ -9,6 +9,7 @@ line naming the field, which the CLI prints before exiting with status 2.
 from __future__ import annotations
 
 import dataclasses
+import json
 import tomllib
 import types
 import typing
@@ -76,6 +77,27 @@ def json_ready(x: Any) -> Any:
     if isinstance(x, (list, tuple)):
         return [json_ready(v) for v in x]
     return x
+
+
+def dump_toml(data: dict[str, dict[str, Any]]) -> str:
+    """Tables of plain values (numbers, booleans, strings, lists of them) as TOML, for configs made by tools."""
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            return repr(v)
+        if isinstance(v, str):
+            return json.dumps(v)  # a JSON string is a valid TOML basic string
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        raise ConfigError(f"cannot write {v!r} to TOML")
+
+    lines = []
+    for name, table in data.items():
+        lines.append(f"[{name}]")
+        lines += [f"{k} = {value(v)}" for k, v in table.items()]
+        lines.append("")
+    return "\n".join(lines)
 
 
 def _coerce(value: Any, hint: Any, name: str) -> Any:

@@ -170,6 +170,8 @@ class Weights(Message):
     )
     checksum: str = _wire(_text(128), "CRC-32 (8 hex digits) over names, shapes and bytes (see params_checksum)")
     sync: bool = _wire(_bool, "the learner runs sync rounds: workers wait for the next version after each rollout")
+    pipeline: bool = _wire(_bool, "with sync: workers collect one rollout ahead, so each round trains rollouts one version old (V-trace)")
+    frames_per_env: int = _wire(_int(1, 10_000), "steps per environment in each rollout the learner asks for (A2C's n)")
 
     def validate(self) -> None:
         if self.checksum != params_checksum(self.params):
@@ -198,8 +200,10 @@ def params_checksum(params: dict[str, np.ndarray]) -> str:
     return f"{crc:08x}"
 
 
-def make_weights(version: int, frames: int, params: dict[str, np.ndarray], sync: bool) -> Weights:
-    return Weights(version=version, frames=frames, params=params, checksum=params_checksum(params), sync=sync)
+def make_weights(version: int, frames: int, params: dict[str, np.ndarray], sync: bool, *, pipeline: bool = False,
+                 frames_per_env: int = 5) -> Weights:
+    return Weights(version=version, frames=frames, params=params, checksum=params_checksum(params), sync=sync,
+                   pipeline=pipeline, frames_per_env=frames_per_env)
 
 
 @dataclass(frozen=True, kw_only=True)

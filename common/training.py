@@ -7,6 +7,7 @@ distributed system and the reference run the same A2C code.
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 import torch
@@ -16,6 +17,7 @@ from common.model import ACModel, ModelConfig, parameters_to_arrays
 from common.rollout import Rollout
 
 CHECKPOINT_NAME = "checkpoint.pt"
+SNAPSHOT_DIR = "snapshots"
 
 
 class Trainer:
@@ -47,8 +49,10 @@ class Trainer:
         self.frames += batch.frames
         return stats
 
-    def weights(self, sync: bool) -> messages.Weights:
-        return messages.make_weights(self.version, self.frames, parameters_to_arrays(self.model), sync)
+    def weights(self, mode: str) -> messages.Weights:
+        """The weights message for workers of a learner in `mode` (sync, pipelined or async)."""
+        return messages.make_weights(self.version, self.frames, parameters_to_arrays(self.model), mode != "async",
+                                     pipeline=mode == "pipelined", frames_per_env=self.a2c_cfg.frames_per_env)
 
     def params_finite(self) -> bool:
         return all(math.isfinite(float(p.sum())) for p in self.model.parameters())
@@ -64,11 +68,22 @@ class Trainer:
         })
         return path
 
+    def snapshot(self, run_dir: Path) -> Path:
+        """Keep the model as it is now in snapshots/frames-<frames>.pt, with the wall-clock time."""
+        return save_snapshot(Path(run_dir) / SNAPSHOT_DIR, self.model, self.version, self.frames)
+
     def load(self, path: Path) -> None:
         state = checkpoint.load_torch(path)
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.version, self.frames, self.updates = int(state["version"]), int(state["frames"]), int(state["updates"])
+
+
+def save_snapshot(folder: Path, model: torch.nn.Module, version: int, frames: int) -> Path:
+    """Write a model-only checkpoint named by its frames (what `load_model` reads), atomically."""
+    path = Path(folder) / f"frames-{frames:012d}.pt"
+    checkpoint.save_torch(path, {"model": model.state_dict(), "version": version, "frames": frames, "time": time.time()})
+    return path
 
 
 def load_model(path: str | Path, model_cfg: ModelConfig) -> tuple[ACModel, int, int]:

@@ -1,12 +1,12 @@
 """`tscl bench train`: training frames/s and peak memory of the distributed system vs torch-ac.
 
 Every system trains the same model (`common.model.ACModel`, default `ModelConfig`) on the same
-subtask for the same frames with the same A2C hyper-parameters (`common.a2c.A2CConfig`):
-- `up sync|async xN`: the distributed system, exactly `tscl up --no-progress` (embedded router,
+subtask for the same frames, ours with the defaults of `common.a2c.A2CConfig`:
+- `up sync|pipelined|async xN`: the distributed system, exactly `tscl up --no-progress` (embedded router,
   learner, N workers of `envs` environments, or M with `up-sync-2xM`) on a free loopback port;
 - `local`: the single-process reference `lab.local.train_local` (`envs` environments);
 - `torch-ac`: torch_ac.A2CAlgo on its ParallelEnv of `torch_ac_procs` processes, our model
-  behind a small adapter, one update per `frames_per_env` x procs frames.
+  behind a small adapter, with rl-starter-files' A2C hyper-parameters (`RL_STARTER_A2C`).
 
 Each measurement is a fresh process tree started from here, and repeats are interleaved system
 by system so that every system sees the same machine load; figures are medians over repeats.
@@ -48,7 +48,7 @@ class BenchTrainConfig:
     repeats: int = 3
     """Repeats of each system, interleaved; figures are medians."""
     systems: tuple[str, ...] = SYSTEMS
-    """Systems measured: up-<sync|async>-<workers>[x<envs per worker>], local, torch-ac."""
+    """Systems measured: up-<sync|pipelined|async>-<workers>[x<envs per worker>], local, torch-ac."""
     envs: int = 16
     """Environments per worker (up, unless the system names them) and in the local reference."""
     torch_ac_procs: int = 16
@@ -69,7 +69,7 @@ class BenchTrainConfig:
                 raise ValueError(f"bench.{name} must be >= {lo}, got {getattr(self, name)}")
         for s in self.systems:
             if s not in ("local", "torch-ac") and _up_system(s, self.envs) is None:
-                raise ValueError(f"bench system {s!r} is not local, torch-ac or up-<sync|async>-<workers>[x<envs>]")
+                raise ValueError(f"bench system {s!r} is not local, torch-ac or up-<sync|pipelined|async>-<workers>[x<envs>]")
 
 
 def default_systems() -> tuple[str, ...]:
@@ -82,7 +82,7 @@ def default_systems() -> tuple[str, ...]:
 def _up_system(name: str, envs: int) -> tuple[str, int, int] | None:
     """'up-async-2' -> ('async', 2, envs), 'up-sync-2x32' -> ('sync', 2, 32); None if not of that form."""
     parts = name.split("-")
-    if len(parts) != 3 or parts[0] != "up" or parts[1] not in ("sync", "async"):
+    if len(parts) != 3 or parts[0] != "up" or parts[1] not in ("sync", "pipelined", "async"):
         return None
     workers, _, per_worker = parts[2].partition("x")
     if not workers.isdigit() or not 1 <= int(workers) <= 256 or (per_worker and not (per_worker.isdigit() and int(per_worker) >= 1)):
@@ -250,14 +250,25 @@ def _child() -> None:
         print(json.dumps(_train_torch_ac(cfg)))
 
 
+RL_STARTER_A2C = dict(lr=1e-3, gamma=0.99, gae_lambda=0.95, entropy_coef=0.01, value_coef=0.5, max_grad_norm=0.5,
+                      optimizer="rmsprop", rmsprop_alpha=0.99, rmsprop_eps=1e-8, frames_per_env=5)
+"""The peer's hyper-parameters, rl-starter-files' A2C, pinned here so that a change of our defaults leaves the peer alone."""
+
+
 def _train_torch_ac(cfg: BenchTrainConfig) -> dict:
-    """torch_ac.A2CAlgo with our model and A2C defaults on `torch_ac_procs` forked env processes."""
+    return train_torch_ac(subtask=cfg.subtask, frames=cfg.frames, procs=cfg.torch_ac_procs, seed=cfg.seed)
+
+
+def train_torch_ac(*, subtask: str, frames: int, procs: int = 16, seed: int = 0, on_update=None) -> dict:
+    """torch_ac.A2CAlgo with our model and rl-starter-files' A2C on `procs` forked env processes.
+
+    on_update(model, frames) is called after every update (our ACModel); it returns True to stop early.
+    """
     import numpy as np
     import torch
     import torch_ac  # sets the "fork" start method at import: only ever imported in this process
 
     from common import tokenizer
-    from common.a2c import A2CConfig
     from common.household import HouseholdEnv
     from common.model import ACModel, ModelConfig
 
@@ -280,33 +291,35 @@ def _train_torch_ac(cfg: BenchTrainConfig) -> dict:
             direction=torch.tensor([o["direction"] for o in obss], dtype=torch.uint8),
             tokens=torch.from_numpy(np.stack([tokenizer.encode(o["mission"]) for o in obss])))
 
-    a = A2CConfig()
-    torch.manual_seed(cfg.seed)
+    a = RL_STARTER_A2C
+    torch.manual_seed(seed)
     model = Adapter(ACModel(ModelConfig()))
     envs = []
-    for i in range(cfg.torch_ac_procs):
-        env = HouseholdEnv(subtask=cfg.subtask)
-        env.reset(seed=cfg.seed * 2**16 + i)  # ParallelEnv resets without a seed: seed the streams here
+    for i in range(procs):
+        env = HouseholdEnv(subtask=subtask)
+        env.reset(seed=seed * 2**16 + i)  # ParallelEnv resets without a seed: seed the streams here
         envs.append(env)
-    algo = torch_ac.A2CAlgo(envs, model, device="cpu", num_frames_per_proc=a.frames_per_env, discount=a.gamma,
-                            lr=a.lr, gae_lambda=a.gae_lambda, entropy_coef=a.entropy_coef,
-                            value_loss_coef=a.value_coef, max_grad_norm=a.max_grad_norm, recurrence=1,
-                            rmsprop_alpha=a.rmsprop_alpha, rmsprop_eps=a.rmsprop_eps,
+    algo = torch_ac.A2CAlgo(envs, model, device="cpu", num_frames_per_proc=a["frames_per_env"], discount=a["gamma"],
+                            lr=a["lr"], gae_lambda=a["gae_lambda"], entropy_coef=a["entropy_coef"],
+                            value_loss_coef=a["value_coef"], max_grad_norm=a["max_grad_norm"], recurrence=1,
+                            rmsprop_alpha=a["rmsprop_alpha"], rmsprop_eps=a["rmsprop_eps"],
                             preprocess_obss=preprocess_obss)
     recent = collections.deque()  # (successes, episodes) per rollout, covering the last 200 episodes
-    frames, start = 0, time.monotonic()
-    while frames < cfg.frames:
+    done, start = 0, time.monotonic()
+    while done < frames:
         exps, logs = algo.collect_experiences()
         algo.update_parameters(exps)
-        frames += logs["num_frames"]
+        done += logs["num_frames"]
         # masks[t] = 1 - done after step t-1; mask = 1 - done after the last step.
         ended = int((1 - algo.masks[1:]).sum() + (1 - algo.mask).sum())
         recent.append((int((exps.reward > 0).sum()), ended))  # success is the only positive reward
         while sum(e for _, e in recent) - recent[0][1] >= 200:
             recent.popleft()
+        if on_update is not None and on_update(model.model, done):
+            break
     seconds = time.monotonic() - start
     wins, episodes = map(sum, zip(*recent))
-    return {"fps": frames / seconds, "success": wins / max(1, episodes)}
+    return {"fps": done / seconds, "success": wins / max(1, episodes), "frames": done}
 
 
 def run(cfg: BenchTrainConfig, on_result=None) -> list[Result]:

@@ -182,7 +182,7 @@ class ExperimentConfig:
     envs_per_worker: int | None = None
     """Environments per worker (default: tscl up's)."""
     mode: str | None = None
-    """sync or async (default: tscl up's)."""
+    """sync, pipelined or async (default: tscl up's)."""
     eval_episodes: int | None = None
     """Episodes per evaluation and policy (default: tscl up's)."""
     config: str | None = None

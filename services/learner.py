@@ -4,6 +4,8 @@ Wiring only: the maths lives in `common.a2c` behind `common.training.Trainer`.
 - sync: one rollout from every live worker at the current version per update (true A2C);
   a worker that does not deliver within `round_timeout_s` of the round's first rollout is
   left out of that round, so a dead worker never stalls training.
+- pipelined: rounds like sync, but of rollouts made one version back (each worker collects its
+  next rollout while the learner updates on its last one); V-trace corrects the lag of one.
 - async: train on whatever has arrived, V-trace corrects the policy lag, rollouts more than
   `max_policy_lag` versions old are dropped and counted.
 """
@@ -32,14 +34,18 @@ METRIC_COLUMNS = (
 )
 
 
+MODES = ("sync", "pipelined", "async")
+
+
 @dataclass(frozen=True, kw_only=True)
 class LearnerConfig:
     run: str = "default"
     """Run name: every key expression lives under tscl/<run>/."""
     run_dir: str = "runs/default"
     """Folder for the checkpoint and metrics files."""
-    mode: Literal["sync", "async"] = "sync"
-    """sync: true A2C rounds; async: no waiting, V-trace correction."""
+    mode: Literal["sync", "pipelined", "async"] = "sync"
+    """sync: true A2C rounds; pipelined: rounds of rollouts one version old (workers collect the next
+    rollout while the learner updates), V-trace correction; async: no waiting, V-trace correction."""
     max_frames: int = 0
     """Stop after training on this many frames (0: until stopped)."""
     round_timeout_s: float = 5.0
@@ -51,6 +57,9 @@ class LearnerConfig:
     which learned less per frame: 8 gave 24% success at 100K frames on M1S1 where sync gave 40%)."""
     checkpoint_every: int = 50
     """Updates between checkpoints (one is also written at exit)."""
+    snapshot_every: int = 0
+    """Also keep the model each time the frames pass a multiple of this, as
+    <run_dir>/snapshots/frames-<frames>.pt (0: none); `tscl bench learn` evaluates them."""
     resume: bool = False
     """Continue from the run folder's checkpoint (versions and frames go on)."""
     threads: int = 1
@@ -69,14 +78,14 @@ class LearnerConfig:
 
     def __post_init__(self) -> None:
         topics.check_name(self.run, "run")
-        for name, lo in (("max_frames", 0), ("max_policy_lag", 0), ("max_rollouts_per_update", 1),
+        for name, lo in (("max_frames", 0), ("snapshot_every", 0), ("max_policy_lag", 0), ("max_rollouts_per_update", 1),
                          ("checkpoint_every", 1), ("threads", 1), ("max_message_bytes", 1024), ("inbox_capacity", 1)):
             if getattr(self, name) < lo:
                 raise ValueError(f"learner.{name} must be >= {lo}, got {getattr(self, name)}")
         if not self.round_timeout_s > 0:
             raise ValueError(f"learner.round_timeout_s must be > 0, got {self.round_timeout_s}")
-        if self.mode not in ("sync", "async"):
-            raise ValueError(f"learner.mode must be sync or async, got {self.mode!r}")
+        if self.mode not in MODES:
+            raise ValueError(f"learner.mode must be one of {', '.join(MODES)}, got {self.mode!r}")
 
 
 class LiveSet:
@@ -127,7 +136,7 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
     rejections = Rejections(log)
     inbox = Inbox(cfg.inbox_capacity, cfg.max_message_bytes)
     live = LiveSet()
-    latest = {"payload": messages.encode(trainer.weights(cfg.mode == "sync"))}
+    latest = {"payload": messages.encode(trainer.weights(cfg.mode))}
     counts = {"dropped_stale": 0, "skipped_nonfinite": 0}
 
     with open_session(cfg.zenoh) as session:
@@ -165,10 +174,23 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
                 source="learner", version=trainer.version, frames=trainer.frames, time=time.time(),
                 values={k: float(v) for k, v in values.items()})))
 
+        rounds = cfg.mode != "async"
+        max_lag = {"sync": 0, "pipelined": 1, "async": cfg.max_policy_lag}[cfg.mode]
+        # pipelined: a worker's rollouts that arrived while one of its own was already in the round.
+        early: dict[str, collections.deque] = collections.defaultdict(collections.deque)
+
         def next_batch() -> list[messages.Trajectory]:
             """Block until there is something to train on (or stop); apply the mode's rules."""
             pending: dict[str, messages.Trajectory] = {}
             round_start = None
+            for worker, queue in early.items():
+                while queue and worker not in pending:
+                    msg = queue.popleft()
+                    if 0 <= trainer.version - msg.policy_version <= max_lag:
+                        pending[worker] = msg
+                        round_start = round_start or time.monotonic()
+                    else:
+                        counts["dropped_stale"] += 1
             while not stop.is_set():
                 item = inbox.get(timeout=0.1)
                 if time.monotonic() - reported[0] >= 2.0:
@@ -181,20 +203,19 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
                     if msg is None:
                         continue
                     lag = trainer.version - msg.policy_version
-                    if cfg.mode == "sync":
-                        if msg.policy_version != trainer.version:
-                            counts["dropped_stale"] += 1
-                            continue
-                        pending[msg.worker] = msg
-                        round_start = round_start or time.monotonic()
-                    else:
-                        if lag < 0 or lag > cfg.max_policy_lag:
-                            counts["dropped_stale"] += 1
-                            continue
+                    if lag < 0 or lag > max_lag:
+                        counts["dropped_stale"] += 1
+                        continue
+                    if not rounds:
                         pending[f"{msg.worker}/{msg.seq}"] = msg
                         if len(pending) >= cfg.max_rollouts_per_update or len(inbox) == 0:
                             return list(pending.values())
-                if cfg.mode == "sync" and pending:
+                    elif msg.worker in pending and cfg.mode == "pipelined":
+                        early[msg.worker].append(msg)
+                    else:
+                        pending[msg.worker] = msg
+                        round_start = round_start or time.monotonic()
+                if rounds and pending:
                     missing = live.snapshot() - set(pending)
                     if not missing or time.monotonic() - round_start > cfg.round_timeout_s:
                         if missing:
@@ -205,6 +226,7 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
         weights_pub.put(latest["payload"])
         log.info("learner up (%s mode) at version %d", cfg.mode, trainer.version)
         t_last, frames_last = time.monotonic(), trainer.frames
+        frames_last_snapshot = trainer.frames
         try:
             while not stop.is_set() and not (cfg.max_frames and trainer.frames >= cfg.max_frames):
                 batch = next_batch()
@@ -212,12 +234,12 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
                     break
                 lag = sum(trainer.version - m.policy_version for m in batch) / len(batch)
                 try:
-                    stats = trainer.train([m.rollout() for m in batch], vtrace=cfg.mode == "async")
+                    stats = trainer.train([m.rollout() for m in batch], vtrace=cfg.mode != "sync")
                 except FloatingPointError as exc:
                     counts["skipped_nonfinite"] += 1
                     log.error("update skipped, weights unchanged: %s", exc)
                     continue
-                latest["payload"] = messages.encode(trainer.weights(cfg.mode == "sync"))
+                latest["payload"] = messages.encode(trainer.weights(cfg.mode))
                 weights_pub.put(latest["payload"])
                 now = time.monotonic()
                 row = {
@@ -230,6 +252,9 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
                 publish_metrics({k: v for k, v in row.items() if "/" in k})
                 if trainer.updates % cfg.checkpoint_every == 0:
                     trainer.save(run_dir)
+                if cfg.snapshot_every and trainer.frames // cfg.snapshot_every > frames_last_snapshot // cfg.snapshot_every:
+                    trainer.snapshot(run_dir)
+                    frames_last_snapshot = trainer.frames
         finally:
             trainer.save(run_dir)
             runlog.close()

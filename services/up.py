@@ -41,8 +41,8 @@ class UpConfig:
     """Environments per worker process."""
     frames: int = 300_000
     """Frame budget: the learner stops after training on this many frames."""
-    mode: Literal["sync", "async"] = "sync"
-    """sync (true A2C) or async (V-trace)."""
+    mode: Literal["sync", "pipelined", "async"] = "sync"
+    """sync (true A2C), pipelined (rounds one version behind, V-trace) or async (V-trace)."""
     subtask: str = "M1S1"
     """Subtask the workers run when no teacher assigns one."""
     seed: int = 0

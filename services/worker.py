@@ -1,8 +1,10 @@
 """A rollout worker: household environments + latest weights in, trajectories and episodes out.
 
 Wiring only: environments and rollout collection live in `common.rollout`, acting in
-`common.policy`. In sync mode (the learner says so in each weights message) the worker waits
-for the next weights version after each rollout, for at most `sync_wait_s`.
+`common.policy`. Each weights message says how the learner trains: the rollout length, and
+whether it runs rounds. With rounds (sync) the worker waits for the next weights version after
+each rollout, for at most `sync_wait_s`; pipelined, it skips that wait once after it starts,
+so from then on it collects a rollout while the learner trains on its previous one.
 """
 
 from __future__ import annotations
@@ -36,8 +38,6 @@ class WorkerConfig:
     """Environments stepped in this process, batched for inference."""
     subtask: str = "M3S3"
     """Subtask run until the teacher assigns one."""
-    frames_per_env: int = 5
-    """Steps per environment in one rollout (A2C's n)."""
     seed: int = 0
     """Seeds the reset-seed streams (with the worker id) and action sampling."""
     threads: int = 1
@@ -56,7 +56,7 @@ class WorkerConfig:
     def __post_init__(self) -> None:
         topics.check_name(self.run, "run")
         topics.check_name(self.worker_id, "worker id")
-        for name, lo, hi in (("envs", 1, 4096), ("frames_per_env", 1, 10_000), ("threads", 1, 256),
+        for name, lo, hi in (("envs", 1, 4096), ("threads", 1, 256),
                              ("max_frames", 0, 2**62), ("max_message_bytes", 1024, 2**31)):
             if not lo <= getattr(self, name) <= hi:
                 raise ValueError(f"worker.{name} must be in [{lo}, {hi}], got {getattr(self, name)}")
@@ -78,7 +78,7 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
     rejections = Rejections(log)
     weights_inbox = Inbox(1, cfg.max_message_bytes)  # only the newest weights matter
     assign_inbox = Inbox(4096, 64 * 1024)
-    sync = {"on": True}
+    learner = {"sync": True, "pipeline": False, "frames_per_env": 5}  # how the learner trains, from its weights
 
     def check_weights(w: messages.Weights) -> None:
         # The learner's versions never go backwards (it resumes from its high-water mark), so an
@@ -86,7 +86,7 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
         if w.version < policy.version:
             raise ValueError(f"weights version {w.version} is older than the current {policy.version}")
         policy.load(w)  # validates names and shapes against our model too
-        sync["on"] = w.sync
+        learner.update(sync=w.sync, pipeline=w.pipeline, frames_per_env=w.frames_per_env)
 
     def check_assignment(a: messages.Assignment) -> None:
         grid.get(a.subtask)
@@ -128,7 +128,7 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
                     if a is not None:
                         slots.assign(a.env, a.subtask)
                 subtasks = list(slots.subtask)
-                rollout, ended = collect(slots, policy, cfg.frames_per_env)
+                rollout, ended = collect(slots, policy, learner["frames_per_env"])
                 traj_pub.put(messages.encode(messages.Trajectory.from_rollout(
                     rollout, worker=cfg.worker_id, seq=seq, policy_version=policy.version, subtasks=subtasks)))
                 for e in ended:
@@ -147,7 +147,7 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
                                 "counts/dropped_inbox": weights_inbox.oversized + assign_inbox.oversized + assign_inbox.dropped})))
                     if seq % 200 < 2:
                         log.info("%d frames, %.0f frames/s, version %d, %d rejected", frames, fps, policy.version, rejections.total)
-                if sync["on"]:
+                if learner["sync"] and not (learner["pipeline"] and seq == 1):
                     take_weights(cfg.sync_wait_s)
         finally:
             token.undeclare()

@@ -38,7 +38,7 @@ def test_bench_train_prints_the_table():
 def test_bench_train_rejects_an_unknown_system():
     result = CliRunner().invoke(app, ["bench", "train", "--system", "up-fast-2"])
     assert result.exit_code == 2
-    assert "up-<sync|async>-<workers>" in result.output and "Traceback" not in result.output
+    assert "up-<sync|pipelined|async>-<workers>" in result.output and "Traceback" not in result.output
 
 
 def _reference(model: ACModel, images, directions, tokens) -> torch.Tensor:

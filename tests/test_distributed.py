@@ -34,7 +34,7 @@ def start_system(procs, endpoint, run_dir, *, mode="sync", frames=0, workers=2, 
     return learner, ws
 
 
-@pytest.mark.parametrize("mode", ["sync", "async"])
+@pytest.mark.parametrize("mode", ["sync", "pipelined", "async"])
 def test_train_checkpoint_and_resume(procs, endpoint, tmp_path, mode):
     run_dir = tmp_path / "run"
     learner, _ = start_system(procs, endpoint, run_dir, mode=mode, frames=2000)
@@ -44,6 +44,8 @@ def test_train_checkpoint_and_resume(procs, endpoint, tmp_path, mode):
     assert [r["version"] for r in first] == list(range(1, len(first) + 1))
     if mode == "sync":
         assert max(r["charts/policy_lag"] for r in first) == 0  # true A2C: only current-version rollouts
+    if mode == "pipelined":  # each worker's second rollout is made while the first is trained on
+        assert max(r["charts/policy_lag"] for r in first) <= 1 and any(r["charts/policy_lag"] > 0 for r in first)
     assert (run_dir / "checkpoint.pt").exists()
 
     learner2 = procs.start("learner", "--connect", endpoint, "--run", "t", "--run-dir", str(run_dir), "--mode", mode,

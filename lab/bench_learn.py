@@ -1,0 +1,295 @@
+"""`tscl bench learn`: frames and wall-clock seconds until the agent reaches a skill, vs torch-ac.
+
+A task is a subtask and success thresholds ("M1S1:0.5,0.8"). Each system trains on it, fresh,
+until held-out success passes every threshold or `max_frames` is reached:
+- `up`: `tscl up --no-progress` (embedded router, learner, workers; `--config` may change any
+  setting) with the learner keeping a snapshot of the model every `eval_every` frames;
+- `torch-ac`: torch_ac.A2CAlgo with rl-starter-files' A2C (`lab.bench_train.train_torch_ac`,
+  `torch_ac_procs` processes, the same model and environment), keeping the same snapshots.
+
+A second process, under SCHED_IDLE so that training keeps the CPU, evaluates every snapshot as
+it appears, on `episodes` held-out episodes with the sampled policy: the evaluator's seeds and
+code (`common.evaluation.evaluate`, seeds from the start of the evaluation range, one fixed
+action-sampling seed). The seconds to a threshold are those from the start of the training
+process (imports, zenoh and spawning included) to the snapshot that first passed it, so the
+evaluator's lag never counts. CPU seconds are the training process tree's (`os.wait4`: the
+process and every child it waited for), without the evaluations.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from common.transport import free_endpoint
+
+SYSTEMS = ("up", "torch-ac")
+DEFAULT_TASKS = ("M1S1:0.5,0.8", "M2S1:0.5")
+EVALS_NAME = "evals.jsonl"
+DONE_NAME = "training-done"
+
+
+def parse_task(text: str) -> tuple[str, tuple[float, ...]]:
+    """'M1S1:0.5,0.8' -> ('M1S1', (0.5, 0.8)); ValueError naming what is wrong."""
+    from common.subtasks import DEFAULT_GRID
+
+    subtask, _, rest = text.partition(":")
+    DEFAULT_GRID.get(subtask)  # a bad id fails here, naming the allowed ones
+    try:
+        thresholds = tuple(sorted(float(x) for x in rest.split(",")))
+    except ValueError:
+        thresholds = ()
+    if not thresholds or not all(0 < t <= 1 for t in thresholds):
+        raise ValueError(f"task {text!r} must be SUBTASK:THRESHOLD[,THRESHOLD...] with thresholds in (0, 1], e.g. M1S1:0.5,0.8")
+    return subtask, thresholds
+
+
+@dataclass(frozen=True, kw_only=True)
+class BenchLearnConfig:
+    tasks: tuple[str, ...] = DEFAULT_TASKS
+    """SUBTASK:THRESHOLDS, e.g. M1S1:0.5,0.8 (success rates on held-out seeds, sampled policy)."""
+    systems: tuple[str, ...] = SYSTEMS
+    """up and/or torch-ac."""
+    seeds: int = 2
+    """Seeds per system and task (0, 1, ...); figures are medians over them."""
+    eval_every: int = 50_000
+    """Frames between snapshots (each one evaluated)."""
+    episodes: int = 200
+    """Held-out episodes per evaluation."""
+    max_frames: int = 2_000_000
+    """A run that has not passed every threshold by here stops; the threshold counts as not reached."""
+    config: str | None = None
+    """TOML file for the up runs (any of tscl up's tables)."""
+    torch_ac_procs: int = 16
+    """torch-ac's env processes."""
+    timeout_s: float = 3600.0
+    """Longest run of one measurement before the benchmark gives up on it."""
+
+    def __post_init__(self) -> None:
+        for name in ("tasks", "systems"):
+            if isinstance(getattr(self, name), list):
+                object.__setattr__(self, name, tuple(getattr(self, name)))
+        for t in self.tasks:
+            parse_task(t)
+        for s in self.systems:
+            if s not in SYSTEMS:
+                raise ValueError(f"bench system {s!r} is not one of {', '.join(SYSTEMS)}")
+        for name, lo in (("seeds", 1), ("eval_every", 1000), ("episodes", 1), ("max_frames", 1), ("torch_ac_procs", 1)):
+            if getattr(self, name) < lo:
+                raise ValueError(f"bench.{name} must be >= {lo}, got {getattr(self, name)}")
+        if self.config is not None and not Path(self.config).is_file():
+            raise ValueError(f"bench.config: no such file {self.config}")
+
+
+@dataclass
+class Run:
+    """One system on one task and seed."""
+
+    system: str
+    subtask: str
+    seed: int
+    thresholds: tuple[float, ...]
+    reached: dict[str, tuple[int, float] | None] = field(default_factory=dict)
+    """threshold (as text) -> (frames, seconds) of the first snapshot at or above it, None if never."""
+    evals: list[tuple[int, float, float]] = field(default_factory=list)
+    """(frames, seconds, success) of every snapshot evaluated."""
+    frames: int = 0
+    """Frames trained when the run stopped."""
+    seconds: float = 0.0
+    """Wall-clock seconds from the start of training to its last snapshot."""
+    cpu_s: float = 0.0
+    """CPU seconds of the training process tree, evaluation excluded."""
+
+    @property
+    def fps(self) -> float:
+        last = max(self.evals, default=(0, 0.0, 0.0))
+        return last[0] / last[1] if last[1] > 0 else 0.0
+
+    @property
+    def cpu_per_kframe(self) -> float:
+        return 1000 * self.cpu_s / self.frames if self.frames else 0.0
+
+
+def _snapshot_evaluator() -> None:
+    """Entry of the evaluation process: argv = snapshot folder, subtask, episodes.
+
+    Evaluates each snapshot (in frame order) and appends {frames, time, success} to evals.jsonl;
+    exits when the training is done (a marker file) and nothing is left, or its parent is gone.
+    """
+    folder, subtask, episodes = Path(sys.argv[1]), sys.argv[2], int(sys.argv[3])
+    if hasattr(os, "SCHED_IDLE"):
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    import torch
+
+    torch.set_num_threads(1)
+    from common.checkpoint import load_torch
+    from common.evaluation import evaluate
+    from common.model import ModelConfig
+    from common.policy import Policy
+
+    parent = os.getppid()
+    while os.getppid() == parent:
+        todo = sorted(folder.glob("frames-*.pt"))
+        if not todo:
+            if (folder / DONE_NAME).exists():
+                return
+            time.sleep(0.2)
+            continue
+        state = load_torch(todo[0])
+        policy = Policy(ModelConfig(), greedy=False, seed=0)  # a fresh one: the same action draws each time
+        policy.load_state_dict(state["model"])
+        r = evaluate(policy, subtask, episodes)
+        with open(folder / EVALS_NAME, "a") as f:
+            f.write(json.dumps({"frames": int(state["frames"]), "time": float(state["time"]),
+                                "success": r["success_rate"]}) + "\n")
+        todo[0].unlink()
+
+
+def _torch_ac_child() -> None:
+    """Entry of a torch-ac training process: argv = snapshot folder, subtask, seed, frames, every, procs."""
+    folder, subtask = Path(sys.argv[1]), sys.argv[2]
+    seed, frames, every, procs = (int(x) for x in sys.argv[3:7])
+    import torch
+
+    torch.set_num_threads(1)  # inherited by the forked env processes
+    torch.set_num_interop_threads(1)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))  # a normal exit also ends the env processes
+    from common.training import save_snapshot
+    from lab.bench_train import train_torch_ac
+
+    last = [0]
+
+    def on_update(model, done: int) -> bool:
+        if done // every > last[0] // every:
+            save_snapshot(folder, model, version=0, frames=done)
+            last[0] = done
+        return False
+
+    train_torch_ac(subtask=subtask, frames=frames, procs=procs, seed=seed, on_update=on_update)
+
+
+def _up_config(cfg: BenchLearnConfig, folder: Path) -> Path:
+    """The user's config with the learner keeping snapshots every eval_every frames."""
+    from common.config import dump_toml, load_toml
+
+    data = load_toml(cfg.config)
+    data["learner"] = {**data.get("learner", {}), "snapshot_every": cfg.eval_every}
+    path = folder / "up.toml"
+    path.write_text(dump_toml(data))
+    return path
+
+
+def measure(cfg: BenchLearnConfig, system: str, task: str, seed: int, log=None) -> Run:
+    """Train `system` on `task` with `seed` until every threshold is passed (or max_frames)."""
+    subtask, thresholds = parse_task(task)
+    run = Run(system, subtask, seed, thresholds)
+    with tempfile.TemporaryDirectory(prefix="tscl-bench-learn-") as tmp:
+        folder = Path(tmp)
+        snaps = folder / "snapshots"
+        snaps.mkdir()
+        if system == "up":
+            cmd = [sys.executable, "-m", "cli", "up", "--no-progress", "--run", "bench", "--run-dir", str(folder),
+                   "--listen", free_endpoint(), "--frames", str(cfg.max_frames), "--subtask", subtask,
+                   "--seed", str(seed), "--config", str(_up_config(cfg, folder))]
+        else:
+            cmd = [sys.executable, "-c", "import lab.bench_learn as b; b._torch_ac_child()", str(snaps), subtask,
+                   str(seed), str(cfg.max_frames), str(cfg.eval_every), str(cfg.torch_ac_procs)]
+        out = open(folder / "train.log", "w")
+        t0 = time.time()
+        train = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
+        evaluator = subprocess.Popen([sys.executable, "-c", "import lab.bench_learn as b; b._snapshot_evaluator()",
+                                      str(snaps), subtask, str(cfg.episodes)])
+        rusage = None
+        try:
+            while True:
+                run.evals = _read_evals(snaps / EVALS_NAME, t0)
+                _note_crossings(run)
+                if rusage is None:
+                    pid, status, ru = os.wait4(train.pid, os.WNOHANG)
+                    if pid:
+                        rusage, train.returncode = ru, os.waitstatus_to_exitcode(status)
+                        (snaps / DONE_NAME).touch()
+                    elif all(v is not None for v in run.reached.values()) and len(run.reached) == len(thresholds):
+                        train.send_signal(signal.SIGTERM)  # every threshold passed: stop early
+                    elif time.time() - t0 > cfg.timeout_s:
+                        train.kill()
+                if rusage is not None and evaluator.poll() is not None:
+                    break
+                time.sleep(0.5)
+        finally:
+            for p in (train, evaluator):
+                if p.poll() is None and p.returncode is None:
+                    p.kill()
+            out.close()
+        if train.returncode not in (0, -signal.SIGTERM) or evaluator.returncode != 0:
+            raise RuntimeError(f"bench learn {system} {task} seed {seed}: training exited with {train.returncode}, "
+                               f"evaluation with {evaluator.returncode}:\n{(folder / 'train.log').read_text()[-3000:]}")
+        run.evals = _read_evals(snaps / EVALS_NAME, t0)
+        _note_crossings(run)
+        for t in thresholds:
+            run.reached.setdefault(f"{t:g}", None)
+        run.frames = max((f for f, _, _ in run.evals), default=0)
+        run.seconds = max((s for _, s, _ in run.evals), default=0.0)
+        run.cpu_s = rusage.ru_utime + rusage.ru_stime
+    if log is not None:
+        log(run)
+    return run
+
+
+def _read_evals(path: Path, t0: float) -> list[tuple[int, float, float]]:
+    if not path.exists():
+        return []
+    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return sorted((r["frames"], r["time"] - t0, r["success"]) for r in rows)
+
+
+def _note_crossings(run: Run) -> None:
+    for t in run.thresholds:
+        if run.reached.get(f"{t:g}") is None:
+            hit = next(((f, s) for f, s, success in run.evals if success >= t), None)
+            if hit is not None:
+                run.reached[f"{t:g}"] = hit
+
+
+def run(cfg: BenchLearnConfig, log=None) -> list[Run]:
+    """Every system on every task and seed, systems interleaved per seed so both see the same load."""
+    return [measure(cfg, system, task, seed, log) for task in cfg.tasks for seed in range(cfg.seeds)
+            for system in cfg.systems]
+
+
+def summarise(runs: list[Run]) -> list[dict]:
+    """Per (task, threshold, system): median frames and seconds over seeds (None where a seed missed it)."""
+    rows = []
+    keys = sorted({(r.subtask, t) for r in runs for t in r.reached}, key=lambda k: (k[0], float(k[1])))
+    for subtask, t in keys:
+        for system in dict.fromkeys(r.system for r in runs):
+            mine = [r for r in runs if r.system == system and r.subtask == subtask and t in r.reached]
+            hits = [r.reached[t] for r in mine]
+            rows.append({
+                "subtask": subtask, "threshold": float(t), "system": system, "seeds": len(mine),
+                "reached": sum(h is not None for h in hits),
+                "frames": _median([h[0] if h else None for h in hits]),
+                "seconds": _median([h[1] if h else None for h in hits]),
+                "fps": statistics.median(r.fps for r in mine),
+                "cpu_per_kframe": statistics.median(r.cpu_per_kframe for r in mine),
+            })
+    return rows
+
+
+def _median(values: list) -> float | None:
+    """Median where a missing value (not reached) counts as larger than any other; None if that is the median."""
+    ordered = sorted(values, key=lambda v: (v is None, v or 0))
+    mid = ordered[(len(ordered) - 1) // 2], ordered[len(ordered) // 2]
+    return None if None in mid else (mid[0] + mid[1]) / 2
+
+
+def run_to_json(r: Run) -> str:
+    return json.dumps({**asdict(r), "fps": r.fps, "cpu_per_kframe": r.cpu_per_kframe})
