@@ -314,6 +314,7 @@ ConnectOpt = Annotated[Optional[list[str]], typer.Option("--connect", help="zeno
 ZenohConfigOpt = Annotated[Optional[Path], typer.Option("--zenoh-config", help="zenoh JSON5 config file (TLS, auth, access control).")]
 ConfigOpt = Annotated[Optional[Path], typer.Option("--config", help="TOML file with tables up, learner, worker, teacher, curriculum, eval, model, a2c, zenoh.")]
 RunDirOpt = Annotated[Optional[Path], typer.Option("--run-dir", help="Run folder for checkpoints, logs and metrics.")]
+DeviceOpt = Annotated[Optional[str], typer.Option("--device", help="torch device of the learner (and evaluator): cpu, cuda, cuda:1, ...")]
 ModeOpt = Annotated[Optional[str], typer.Option("--mode", help="sync (true A2C rounds), pipelined (rounds one version behind, V-trace) or async (V-trace).")]
 SeedOpt = Annotated[Optional[int], typer.Option("--seed", help="Seed of weights, reset seeds and teacher.")]
 ResumeOpt = Annotated[Optional[bool], typer.Option("--resume/--no-resume", help="Continue from the run folder's saved state.")]
@@ -403,6 +404,7 @@ def up(
     teacher_frames: TeacherFramesOpt = None,
     eval_every: Annotated[Optional[int], typer.Option("--eval-every", help="Evaluate the target task on held-out seeds every N learner frames (0: never).")] = None,
     eval_episodes: Annotated[Optional[int], typer.Option("--eval-episodes", help="Episodes per evaluation and policy.")] = None,
+    device: DeviceOpt = None,
     config: ConfigOpt = None,
 ):
     """Run the whole system on this machine: embedded router, learner, workers, and a teacher with --curriculum."""
@@ -410,11 +412,11 @@ def up(
         cur = dict(name=curriculum, trajectory=trajectory, pacing=pacing, ordering=ordering, teacher_frames=teacher_frames)
         with_teacher = curriculum is not None or "curriculum" in _toml_tables(config)
         cfgs = _configs(
-            config, zenoh={}, curriculum=cur, teacher={}, eval={},
+            config, zenoh={}, curriculum=cur, teacher={}, eval=dict(device=device),
             up=dict(run=run, listen=listen, workers=workers, envs_per_worker=envs_per_worker, frames=frames,
                     mode=mode, subtask=subtask, run_dir=_str(run_dir), seed=seed, resume=resume, progress=progress,
                     eval_every=eval_every, eval_episodes=eval_episodes),
-            learner={}, worker={},
+            learner=dict(device=device), worker={},
         )
         from common.subtasks import DEFAULT_GRID
 
@@ -457,12 +459,14 @@ def learner(
     frames: Annotated[Optional[int], typer.Option("--frames", help="Stop after this many frames (0: never).")] = None,
     resume: ResumeOpt = None,
     seed: SeedOpt = None,
+    device: DeviceOpt = None,
     config: ConfigOpt = None,
 ):
     """Run the learner alone: trains on trajectories from any worker, broadcasts weights."""
     with _CliError():
         cfg = _configs(config, zenoh=_zenoh_client(connect, zenoh_config),
-                       learner=dict(run=run, mode=mode, run_dir=_str(run_dir), max_frames=frames, resume=resume, seed=seed))["learner"]
+                       learner=dict(run=run, mode=mode, run_dir=_str(run_dir), max_frames=frames, resume=resume, seed=seed,
+                                    device=device))["learner"]
     from services import learner as learner_service
 
     with _CliError():
@@ -547,6 +551,7 @@ def evaluate(
     episodes: Annotated[int, typer.Option("--episodes", min=1, max=100_000, help="Episodes (seeds from the evaluation range).")] = 200,
     policy: Annotated[str, typer.Option("--policy", help="greedy, sample or both.")] = "both",
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+    device: Annotated[str, typer.Option("--device", help="torch device for inference: cpu, cuda, ...")] = "cpu",
     config: ConfigOpt = None,
 ):
     """Success rate and mean return of a checkpoint on held-out layouts."""
@@ -561,6 +566,9 @@ def evaluate(
         if not checkpoint.is_file():
             raise FileNotFoundError(f"checkpoint {str(checkpoint)!r} does not exist")
         model_cfg = _configs(config, zenoh={}, worker={})["worker"].model
+        from common.model import resolve_device
+
+        resolve_device(device, "--device")
     import torch
 
     from common.evaluation import evaluate as run_eval
@@ -571,7 +579,7 @@ def evaluate(
     model, version, frames = load_model(checkpoint, model_cfg)
     results = {}
     for mode in ("greedy", "sample") if policy == "both" else (policy,):
-        pol = Policy(model_cfg, greedy=mode == "greedy")
+        pol = Policy(model_cfg, greedy=mode == "greedy", device=device)
         pol.model = model
         results[mode] = run_eval(pol, subtask, episodes)
     report = {"checkpoint": str(checkpoint), "version": version, "frames": frames, "subtask": subtask, "results": results}

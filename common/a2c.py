@@ -177,12 +177,14 @@ def _evaluate(model: nn.Module, rollout: Rollout, memory: torch.Tensor | None,
               ) -> tuple[Categorical, torch.Tensor, torch.Tensor]:
     """Run the model on a rollout -> (pi over [T, B], V [T, B] with grad, V(last obs) [B])."""
     T, B = rollout.num_steps, rollout.num_envs
-    images, directions, tokens = (torch.from_numpy(a) for a in
-                                  (rollout.images, rollout.directions, rollout.tokens))
+    device = next(model.parameters()).device
+    images, directions, tokens, last_images, last_directions, last_tokens = (
+        _tensor(a, device) for a in (rollout.images, rollout.directions, rollout.tokens, rollout.last_images,
+                                     rollout.last_directions, rollout.last_tokens))
     if model.cfg.use_memory:
         # Step through time; memory restarts from zero where an episode ended (done after t-1).
-        memory = model.initial_memory(B) if memory is None else memory
-        keep = torch.from_numpy(~rollout.dones).float().unsqueeze(2)  # T x B x 1
+        memory = model.initial_memory(B).to(device) if memory is None else memory.to(device)
+        keep = _tensor(~rollout.dones, device).float().unsqueeze(2)  # T x B x 1
         logits, values = [], []
         for t in range(T):
             dist, value, memory = model(images[t], directions[t], tokens[t], memory)
@@ -191,18 +193,20 @@ def _evaluate(model: nn.Module, rollout: Rollout, memory: torch.Tensor | None,
             memory = memory * keep[t]
         logits, values = torch.stack(logits), torch.stack(values)  # T x B x A, T x B
         with torch.no_grad():
-            _, last_value, _ = model(torch.from_numpy(rollout.last_images),
-                                     torch.from_numpy(rollout.last_directions),
-                                     torch.from_numpy(rollout.last_tokens), memory)
+            _, last_value, _ = model(last_images, last_directions, last_tokens, memory)
     else:
         # T x B x ... -> T*B x ..., with the B last observations appended: one batched forward
         # (a second one just for V(last) cost a fifth of the update), then back to T x B.
-        dist, values, _ = model(
-            torch.cat([images.flatten(0, 1), torch.from_numpy(rollout.last_images)]),
-            torch.cat([directions.flatten(0, 1), torch.from_numpy(rollout.last_directions)]),
-            torch.cat([tokens.flatten(0, 1), torch.from_numpy(rollout.last_tokens)]))
+        dist, values, _ = model(torch.cat([images.flatten(0, 1), last_images]),
+                                torch.cat([directions.flatten(0, 1), last_directions]),
+                                torch.cat([tokens.flatten(0, 1), last_tokens]))
         logits, values, last_value = dist.logits[:T * B].view(T, B, -1), values[:T * B].view(T, B), values[T * B:].detach()
     return Categorical(logits=logits, validate_args=False), values, last_value
+
+
+def _tensor(a: np.ndarray, device: torch.device) -> torch.Tensor:
+    """A rollout array as a tensor on the model's device (no copy on the CPU)."""
+    return torch.from_numpy(a).to(device, non_blocking=True)
 
 
 def update(model: nn.Module, optimizer: torch.optim.Optimizer, rollout: Rollout, cfg: A2CConfig,
@@ -214,13 +218,14 @@ def update(model: nn.Module, optimizer: torch.optim.Optimizer, rollout: Rollout,
     RuntimeError, before the step, if the gradient is not finite.
     """
     dist, values, last_value = _evaluate(model, rollout, memory)
-    actions = torch.from_numpy(rollout.actions).long()
-    rewards = torch.from_numpy(rollout.rewards)
-    dones = torch.from_numpy(rollout.dones)
+    device = values.device
+    actions = _tensor(rollout.actions, device).long()
+    rewards = _tensor(rollout.rewards, device)
+    dones = _tensor(rollout.dones, device)
     stats = {}
     with torch.no_grad():
         if vtrace:
-            behaviour_logp = torch.from_numpy(rollout.logp)
+            behaviour_logp = _tensor(rollout.logp, device)
             target_logp = dist.log_prob(actions)
             returns, advantages = _vtrace(behaviour_logp, target_logp, rewards, values, dones,
                                           last_value, cfg.gamma, cfg.vtrace_rho_bar,

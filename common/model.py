@@ -133,7 +133,7 @@ class ACModel(nn.Module):
 
     def initial_memory(self, batch: int) -> torch.Tensor:
         """Zero LSTM state [batch, 2 * memory_size] (h then c)."""
-        return torch.zeros(batch, 2 * self.cfg.memory_size)
+        return torch.zeros(batch, 2 * self.cfg.memory_size, device=self.actor[0].weight.device)
 
     def encode_image(self, images: torch.Tensor) -> torch.Tensor:
         """uint8 [B, 7, 7, 3] -> [B, conv_channels[-1]]."""
@@ -149,9 +149,10 @@ class ACModel(nn.Module):
         # ones: run the GRU once per distinct mission (a third off a 160-frame update).
         # Distinct rows by numpy on a byte view of each row: torch.unique(dim=0) costs ~1 ms for
         # 160 rows (a C++ loop over rows), this ~20 us.
-        rows = np.ascontiguousarray(tokens.numpy()).view(np.dtype((np.void, tokens.shape[1] * tokens.element_size())))
+        rows = np.ascontiguousarray(tokens.cpu().numpy()).view(np.dtype((np.void, tokens.shape[1] * tokens.element_size())))
         _, first, inverse = np.unique(rows.ravel(), return_index=True, return_inverse=True)
-        missions, inverse = tokens[torch.from_numpy(first)].long(), torch.from_numpy(inverse)  # U x L, B
+        first, inverse = torch.from_numpy(first).to(tokens.device), torch.from_numpy(inverse).to(tokens.device)
+        missions = tokens[first].long()  # U x L
         lengths = (missions != 0).sum(dim=1)  # U
         if bool((lengths == 0).any()):
             raise ValueError("every mission must have at least one non-PAD token")
@@ -183,6 +184,22 @@ class ACModel(nn.Module):
         dist = Categorical(logits=self.actor(x), validate_args=False)
         value = self.critic(x).squeeze(1)
         return dist, value, memory
+
+
+def resolve_device(spec: str, where: str) -> torch.device:
+    """A torch device from its name ("cpu", "cuda", "cuda:1", "mps"), or ValueError naming `where`
+    when torch does not know it or this machine does not have it."""
+    try:
+        device = torch.device(spec)
+    except (RuntimeError, TypeError):
+        raise ValueError(f"{where} must be a torch device such as cpu, cuda or cuda:0; got {spec!r}") from None
+    present = {"cpu": lambda: True, "cuda": lambda: torch.cuda.is_available() and (device.index or 0) < torch.cuda.device_count(),
+               "mps": lambda: torch.backends.mps.is_available()}
+    if device.type not in present:
+        raise ValueError(f"{where} must be a cpu, cuda or mps device; got {spec!r}")
+    if not present[device.type]():
+        raise ValueError(f"{where} is {spec!r}, but this machine has no such device (torch {torch.__version__})")
+    return device
 
 
 def parameters_to_arrays(model: nn.Module) -> dict[str, np.ndarray]:

@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from common import messages
-from common.model import ACModel, ModelConfig, load_arrays
+from common.model import ACModel, ModelConfig, load_arrays, resolve_device
 
 
 class Policy:
@@ -17,12 +17,13 @@ class Policy:
     by assigning `model`: each of these empties the cache.
     """
 
-    def __init__(self, cfg: ModelConfig, greedy: bool = False, seed: int = 0):
+    def __init__(self, cfg: ModelConfig, greedy: bool = False, seed: int = 0, device: str = "cpu"):
+        self.device = resolve_device(device, "device")
         self.model = ACModel(cfg).eval()
         self.version = -1
         self.checksum = ""
         self.greedy = greedy
-        self._gen = torch.Generator().manual_seed(seed)
+        self._gen = torch.Generator(device=self.device).manual_seed(seed)
 
     @property
     def model(self) -> ACModel:
@@ -30,7 +31,7 @@ class Policy:
 
     @model.setter
     def model(self, model: ACModel) -> None:
-        self._model = model
+        self._model = model.to(self.device)
         self._missions: dict[bytes, torch.Tensor] = {}  # token row -> encode_text of it
 
     def load(self, weights: messages.Weights) -> None:
@@ -51,15 +52,18 @@ class Policy:
         first = {row: i for i, row in reversed(list(enumerate(rows)))}  # row -> an index holding it
         new = [i for row, i in first.items() if row not in self._missions]
         if new:
-            self._missions.update(zip([rows[i] for i in new], self.model.encode_text(torch.from_numpy(tokens[new]))))
+            self._missions.update(zip([rows[i] for i in new], self.model.encode_text(self._tensor(tokens[new]))))
         return torch.stack([self._missions[row] for row in rows])
 
     @torch.no_grad()
     def __call__(self, images: np.ndarray, directions: np.ndarray, tokens: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        dist, _, _ = self.model.forward_encoded(torch.from_numpy(images), torch.from_numpy(directions),
+        dist, _, _ = self.model.forward_encoded(self._tensor(images), self._tensor(directions),
                                                 self._encode_missions(tokens))
         if self.greedy:
             actions = dist.probs.argmax(dim=1)
         else:
             actions = torch.multinomial(dist.probs, 1, generator=self._gen).squeeze(1)
-        return actions.numpy().astype(np.uint8), dist.log_prob(actions).numpy().astype(np.float32)
+        return actions.cpu().numpy().astype(np.uint8), dist.log_prob(actions).cpu().numpy().astype(np.float32)
+
+    def _tensor(self, a: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(a).to(self.device)

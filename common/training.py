@@ -13,7 +13,7 @@ from pathlib import Path
 import torch
 
 from common import a2c, checkpoint, messages
-from common.model import ACModel, ModelConfig, parameters_to_arrays
+from common.model import ACModel, ModelConfig, parameters_to_arrays, resolve_device
 from common.rollout import Rollout
 
 CHECKPOINT_NAME = "checkpoint.pt"
@@ -21,11 +21,11 @@ SNAPSHOT_DIR = "snapshots"
 
 
 class Trainer:
-    def __init__(self, model_cfg: ModelConfig, a2c_cfg: a2c.A2CConfig, seed: int = 0):
-        torch.manual_seed(seed)
+    def __init__(self, model_cfg: ModelConfig, a2c_cfg: a2c.A2CConfig, seed: int = 0, device: str = "cpu"):
+        torch.manual_seed(seed)  # on the CPU first, so that every device starts from the same weights
         self.model_cfg = model_cfg
         self.a2c_cfg = a2c_cfg
-        self.model = ACModel(model_cfg)
+        self.model = ACModel(model_cfg).to(resolve_device(device, "device"))
         self.optimizer = a2c.make_optimizer(self.model.parameters(), a2c_cfg)
         self.version = 0
         self.frames = 0

@@ -80,6 +80,8 @@ class EvalConfig:
     SCHED_IDLE is off or unavailable (0: same priority)."""
     threads: int = 1
     """torch threads for inference."""
+    device: str = "cpu"
+    """torch device for inference (cpu, cuda, ...)."""
     tensorboard: bool = True
     """Also write the metrics as TensorBoard events under <run_dir>/tb."""
     max_message_bytes: int = 16 * 2**20
@@ -104,6 +106,9 @@ class EvalConfig:
                 raise ValueError(f"eval.{name} must be in [{lo}, {hi}], got {getattr(self, name)}")
         if not self.subtasks:
             raise ValueError("eval.subtasks must name at least one subtask")
+        from common.model import resolve_device
+
+        resolve_device(self.device, "eval.device")
         for s in self.subtasks:
             if s not in DEFAULT_GRID.ids:
                 raise ValueError(f"eval.subtasks: {s!r} is not a subtask id (allowed: {', '.join(DEFAULT_GRID.ids)})")
@@ -139,7 +144,7 @@ def evaluate_weights(cfg: EvalConfig, weights: messages.Weights) -> dict[str, fl
     values: dict[str, float] = {}
     for p in cfg.policies:
         # A fresh policy per evaluation: the sampled one draws the same random numbers each time.
-        policy = Policy(cfg.model, greedy=p == "greedy", seed=cfg.seed)
+        policy = Policy(cfg.model, greedy=p == "greedy", seed=cfg.seed, device=cfg.device)
         policy.load(weights)
         for s in cfg.subtasks:
             r = evaluate(policy, s, cfg.episodes, batch=cfg.batch)

@@ -64,6 +64,8 @@ class LearnerConfig:
     """Continue from the run folder's checkpoint (versions and frames go on)."""
     threads: int = 1
     """torch threads for the update."""
+    device: str = "cpu"
+    """torch device of the model and the updates (cpu, cuda, cuda:1, ...); weights travel as CPU arrays."""
     seed: int = 0
     """Seed of the initial weights."""
     max_message_bytes: int = 16 * 2**20
@@ -84,6 +86,9 @@ class LearnerConfig:
                 raise ValueError(f"learner.{name} must be >= {lo}, got {getattr(self, name)}")
         if not self.round_timeout_s > 0:
             raise ValueError(f"learner.round_timeout_s must be > 0, got {self.round_timeout_s}")
+        from common.model import resolve_device
+
+        resolve_device(self.device, "learner.device")
         if self.mode not in MODES:
             raise ValueError(f"learner.mode must be one of {', '.join(MODES)}, got {self.mode!r}")
 
@@ -115,7 +120,7 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
     from common.training import CHECKPOINT_NAME, Trainer
 
     run_dir = Path(cfg.run_dir)
-    trainer = Trainer(cfg.model, cfg.a2c, seed=cfg.seed)
+    trainer = Trainer(cfg.model, cfg.a2c, seed=cfg.seed, device=cfg.device)
     ckpt = run_dir / CHECKPOINT_NAME
     from common.runlog import RunLog, last_row
 

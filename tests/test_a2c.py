@@ -262,3 +262,43 @@ def test_config_defaults_and_optimizers():
     params = [torch.nn.Parameter(torch.zeros(1))]
     assert isinstance(make_optimizer(params, cfg), torch.optim.RMSprop)
     assert isinstance(make_optimizer(params, A2CConfig(optimizer="adam")), torch.optim.Adam)
+
+
+@pytest.mark.parametrize("normalize", [False, True])
+def test_advantage_normalisation(monkeypatch, normalize):
+    import common.a2c as a2c
+
+    seen = {}
+    real = a2c.a2c_loss
+
+    def spy(dist, values, actions, advantages, returns, cfg):
+        seen["adv"] = advantages.detach().clone()
+        return real(dist, values, actions, advantages, returns, cfg)
+
+    monkeypatch.setattr(a2c, "a2c_loss", spy)
+    model = make_model()
+    cfg = A2CConfig(normalize_advantages=normalize)
+    update(model, make_optimizer(model.parameters(), cfg), make_rollout(reward=5.0), cfg)
+    adv = seen["adv"]
+    if normalize:
+        assert adv.mean().item() == pytest.approx(0, abs=1e-5) and adv.std().item() == pytest.approx(1, abs=1e-4)
+    else:
+        assert adv.mean().item() > 1  # rewards of 5 against a near-zero critic
+
+
+DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_trainer_on_a_device_matches_the_cpu(device):
+    """The learner on another device makes the same update (to float tolerance) and still
+    publishes CPU arrays; only the CPU runs here unless a GPU is present."""
+    from common.training import Trainer
+
+    cfg = ModelConfig(**SIZES)
+    ref, other = Trainer(cfg, A2CConfig(), seed=3), Trainer(cfg, A2CConfig(), seed=3, device=device)
+    for trainer in (ref, other):
+        trainer.train([make_rollout(reward=2.0)], vtrace=True)
+    assert next(other.model.parameters()).device.type == device
+    for name, array in other.weights("sync").params.items():
+        np.testing.assert_allclose(array, ref.weights("sync").params[name], rtol=1e-4, atol=1e-5)

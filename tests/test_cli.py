@@ -26,7 +26,7 @@ def run(args, tmp_path=None, toml=None):
         (["up"], "[a2c]\ngamma = 1.5\n", "A2CConfig.gamma must be in"),
         (["up"], "[up]\nworkers = 0\n", "up.workers must be in [1, 256], got 0"),
         (["up"], "[up]\nworkers = 2.5\n", "up.workers must be an integer; got 2.5"),
-        (["up"], "[up]\nmode = 'fast'\n", "up.mode must be one of sync, async; got 'fast'"),
+        (["up"], "[up]\nmode = 'fast'\n", "up.mode must be one of sync, pipelined, async; got 'fast'"),
         (["up"], "not toml [", "is not valid TOML"),
         (["up"], "[model]\nconv_channels = [1, 2]\n", "ModelConfig.conv_channels must be three integers"),
         (["up"], "[learner]\nzenoh = 3\n", "learner.zenoh must be a table; got 3"),
@@ -34,7 +34,14 @@ def run(args, tmp_path=None, toml=None):
         (["up", "--subtask", "M9S9"], None, "unknown subtask 'M9S9'; allowed: M1S1,"),
         (["up", "--run", "a/b"], None, "run 'a/b' is not a valid name"),
         (["up", "--frames", "0"], None, "up.frames must be >= 1, got 0"),
-        (["learner", "--mode", "fast"], None, "learner.mode must be one of sync, async"),
+        (["learner", "--mode", "fast"], None, "learner.mode must be one of sync, pipelined, async"),
+        (["learner", "--device", "potato"], None, "learner.device must be a torch device such as cpu, cuda"),
+        (["up", "--device", "tpu"], None, "must be a torch device such as cpu, cuda"),
+        (["evaluate", "x.pt", "--device", "potato"], None, "does not exist"),
+        (["bench", "learn", "--task", "M1S1:1.5"], None, "thresholds in (0, 1]"),
+        (["bench", "learn", "--task", "M7S1:0.5"], None, "unknown subtask 'M7S1'"),
+        (["bench", "learn", "--system", "ppo"], None, "bench system 'ppo' is not one of up, torch-ac"),
+        (["sweep", "/nonexistent/sweep.toml"], None, "sweep file /nonexistent/sweep.toml"),
         (["worker", "--connect", "foo"], None, "endpoint 'foo' is not of the form PROTOCOL/ADDRESS"),
         (["worker", "--envs", "0"], None, "worker.envs must be in [1, 4096], got 0"),
         (["teacher", "--curriculum", "nope"], None, "curriculum.name must be one of target, manual,"),
@@ -53,6 +60,23 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, args, toml, expected):
     assert len(lines) == 1 and lines[0].startswith("error: "), err
     assert expected in lines[0]
     assert "Traceback" not in result.output
+
+
+@pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="this machine has a CUDA device")
+def test_a_device_this_machine_lacks_is_named(tmp_path):
+    for args in (["learner", "--device", "cuda"], ["up", "--device", "cuda:0"]):
+        result = run(args, tmp_path)
+        assert result.exit_code == 2 and "but this machine has no such device" in result.output, result.output
+
+
+def test_a_bad_sweep_setting_is_named(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text("[sweep]\nepisodes = 10\nbogus = 1\n[settings.a]\n")
+    result = run(["sweep", str(path)])
+    assert result.exit_code == 2 and "[sweep] bogus: not known" in result.output, result.output
+    path.write_text("[sweep]\nepisodes = 10\n")
+    result = run(["sweep", str(path)])
+    assert result.exit_code == 2 and "has no [settings.NAME] table" in result.output, result.output
 
 
 def test_missing_config_file(tmp_path):
