@@ -176,13 +176,16 @@ def bench_learner(
     subtask: Annotated[str, typer.Option(help="Subtask the recorded rollouts come from.")] = "M1S1",
     frames: Annotated[int, typer.Option(help="Frames the learner trains on per repeat.")] = 100_000,
     repeats: Annotated[int, typer.Option(help="Repeats per mode; medians are shown.")] = 3,
-    envs: Annotated[int, typer.Option(help="Environments per recorded rollout.")] = 16,
+    envs: Annotated[int, typer.Option(help="Environments per recorded rollout (a round's batch: workers x envs).")] = 16,
+    frames_per_env: Annotated[int, typer.Option(help="Steps per environment in a recorded rollout.")] = 5,
+    mode: Annotated[Optional[list[str]], typer.Option("--mode", help="sync, pipelined or async (repeatable; default all).")] = None,
 ) -> None:
     """The learner's maximum consumption rate, fed pre-recorded trajectories over zenoh (no workers)."""
     from lab.bench_learner import BenchLearnerConfig, run as measure
 
     with _CliError():
-        cfg = BenchLearnerConfig(subtask=subtask, frames=frames, repeats=repeats, envs=envs)
+        cfg = BenchLearnerConfig(subtask=subtask, frames=frames, repeats=repeats, envs=envs, frames_per_env=frames_per_env,
+                                 **({"modes": tuple(mode)} if mode else {}))
     import os
 
     load = os.getloadavg()[0]
@@ -190,7 +193,7 @@ def bench_learner(
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"learner fed recorded {subtask} rollouts ({envs} envs x 5 steps), {frames:,} frames, "
+    table = Table(title=f"learner fed recorded {subtask} rollouts ({envs} envs x {frames_per_env} steps), {frames:,} frames, "
                         f"median of {repeats}; load average {load:.1f} -> {os.getloadavg()[0]:.1f}")
     for column in ("mode", "frames/s", "updates/s", "seconds"):
         table.add_column(column, justify="right")

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from common import messages, topics
 from common.transport import ZenohOptions, free_endpoint, open_session, reliable_publisher
+from services.learner import MODES
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -28,13 +29,16 @@ class BenchLearnerConfig:
     subtask: str = "M1S1"
     """Subtask the recorded rollouts come from."""
     envs: int = 16
-    """Environments per recorded rollout (B); T is A2CConfig.frames_per_env."""
+    """Environments per recorded rollout (B; a sync round of W workers of E envs trains W x E)."""
+    frames_per_env: int = 5
+    """Steps per environment in a recorded rollout (T)."""
     rollouts: int = 32
     """Distinct rollouts recorded and replayed in turn."""
     frames: int = 100_000
     """Frames the learner trains on per repeat."""
-    modes: tuple[str, ...] = ("sync", "async")
-    """Learner modes measured (sync: one rollout per update; async: up to max_rollouts_per_update joined)."""
+    modes: tuple[str, ...] = ("sync", "pipelined", "async")
+    """Learner modes measured (sync: one rollout per update; pipelined: the same, one version old, with
+    V-trace; async: up to max_rollouts_per_update joined)."""
     repeats: int = 3
     """Repeats per mode; figures are medians."""
     window: int = 4
@@ -44,18 +48,17 @@ class BenchLearnerConfig:
         from common.subtasks import DEFAULT_GRID
 
         DEFAULT_GRID.get(self.subtask)
-        for name in ("envs", "rollouts", "frames", "repeats", "window"):
+        for name in ("envs", "frames_per_env", "rollouts", "frames", "repeats", "window"):
             if getattr(self, name) < 1:
                 raise ValueError(f"bench.{name} must be >= 1, got {getattr(self, name)}")
         for m in self.modes:
-            if m not in ("sync", "async"):
-                raise ValueError(f"bench.modes must be sync and/or async, got {m!r}")
+            if m not in MODES:
+                raise ValueError(f"bench.modes must be among {', '.join(MODES)}, got {m!r}")
 
 
 def record(cfg: BenchLearnerConfig) -> list[messages.Trajectory]:
     import torch
 
-    from common.a2c import A2CConfig
     from common.model import ModelConfig
     from common.policy import Policy
     from common.rollout import EnvSlots, collect
@@ -63,7 +66,7 @@ def record(cfg: BenchLearnerConfig) -> list[messages.Trajectory]:
     torch.set_num_threads(1)
     policy = Policy(ModelConfig())
     slots = EnvSlots(cfg.envs, cfg.subtask, seed=0)
-    steps = A2CConfig().frames_per_env
+    steps = cfg.frames_per_env
     out = []
     for _ in range(cfg.rollouts):
         rollout, _ = collect(slots, policy, steps)
@@ -103,7 +106,9 @@ def measure(cfg: BenchLearnerConfig, recorded: list[messages.Trajectory], mode: 
                     continue
                 t0 = t0 or time.monotonic()
                 for _ in range(cfg.window if mode == "async" else 1):
-                    traj = dataclasses.replace(recorded[seq % len(recorded)], seq=seq, policy_version=version)
+                    # pipelined rounds train rollouts one version old, as its workers send them
+                    made_with = max(0, version - 1) if mode == "pipelined" else version
+                    traj = dataclasses.replace(recorded[seq % len(recorded)], seq=seq, policy_version=made_with)
                     pub.put(messages.encode(traj))
                     seq += 1
                 sent_for = version

@@ -7,14 +7,15 @@ from lab.bench_learner import BenchLearnerConfig, record, run
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
 
 
-def test_learner_consumes_replayed_rollouts_in_both_modes():
-    cfg = BenchLearnerConfig(envs=4, rollouts=4, frames=1600, repeats=1)
-    assert [t.rollout().frames for t in record(cfg)] == [20] * 4
+def test_learner_consumes_replayed_rollouts_in_every_mode():
+    cfg = BenchLearnerConfig(envs=4, frames_per_env=8, rollouts=4, frames=1600, repeats=1)
+    assert [t.rollout().frames for t in record(cfg)] == [32] * 4
     results = run(cfg)
-    for mode in ("sync", "async"):
+    for mode in ("sync", "pipelined", "async"):
         r = results[mode]
         assert r["frames"] >= 1600 and r["fps"] > 0
-    assert results["sync"]["updates"] == results["sync"]["frames"] // 20  # one replayed rollout per sync update
+    for mode in ("sync", "pipelined"):  # one replayed rollout per round
+        assert results[mode]["updates"] == results[mode]["frames"] // 32
 
 
 def test_bad_settings_are_refused():
