@@ -1,0 +1,80 @@
+"""`tscl bench learn` and `tscl sweep`: real training processes, snapshots evaluated on held-out seeds."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+
+import pytest
+
+from lab import sweep
+from lab.bench_learn import BenchLearnConfig, _median, measure, parse_task
+
+HAS_TORCH_AC = importlib.util.find_spec("torch_ac") is not None
+
+
+def test_tasks_are_parsed_and_checked():
+    assert parse_task("M1S1:0.8,0.5") == ("M1S1", (0.5, 0.8))
+    for bad, message in (("M1S1", "SUBTASK:THRESHOLD"), ("M1S1:0", "thresholds in"), ("M1S1:x", "SUBTASK:THRESHOLD"),
+                         ("Q:0.5", "unknown subtask")):
+        with pytest.raises(ValueError, match=message):
+            parse_task(bad)
+    with pytest.raises(ValueError, match="eval_every must be >= 1000"):
+        BenchLearnConfig(eval_every=10)
+
+
+def test_a_seed_that_never_reaches_counts_as_the_slowest():
+    assert _median([3, 1, 2]) == 2
+    assert _median([1, None, 2]) == 2
+    assert _median([1, 2, None, None]) is None  # the middle pair holds a miss
+    assert _median([1, 3, 5, None]) == 4
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize("system", ["up"] + (["torch-ac"] if HAS_TORCH_AC else []))
+def test_a_run_stops_once_every_threshold_is_passed(system):
+    # 50 episodes of an untrained policy on M1S1 hold at least one success (about 15% each;
+    # none in 50 has odds of 3 in 10,000), so 2% is passed at the first snapshot, long before
+    # the budget.
+    cfg = BenchLearnConfig(eval_every=2000, episodes=50, max_frames=400_000)
+    run = measure(cfg, system, "M1S1:0.02", seed=0)
+    frames, seconds = run.reached["0.02"]
+    assert frames == run.evals[0][0] and 2000 <= frames < 4000
+    assert 0 < seconds <= run.seconds
+    assert run.frames < cfg.max_frames, "the run went on to its budget instead of stopping"
+    assert run.cpu_s > 0 and run.fps > 0
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(240)
+def test_a_threshold_not_reached_by_the_budget():
+    # An untrained policy wins all of 20 episodes with odds far below 1e-10.
+    cfg = BenchLearnConfig(eval_every=2000, episodes=20, max_frames=4000)
+    run = measure(cfg, "up", "M1S1:1.0", seed=0)
+    assert run.reached == {"1": None}
+    assert [f // 2000 for f, _, _ in run.evals] == [1, 2]  # a snapshot each time the frames pass a multiple
+    assert run.evals[0][1] < run.evals[1][1] and run.frames >= 4000
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(300)
+def test_sweep_resumes_and_measures_a_changed_setting_again(tmp_path):
+    path = tmp_path / "s.toml"
+    text = ("[sweep]\ntasks = ['M1S1:1.0']\nseeds = 1\neval_every = 2000\nepisodes = 4\nmax_frames = 2000\n"
+            "[base.up]\nworkers = 1\nenvs_per_worker = 4\n[settings.small]\n[settings.adam.a2c]\noptimizer = 'adam'\n")
+    path.write_text(text)
+    out = tmp_path / "out"
+    sweep.run(path, out)
+    records = sweep.done_runs(out)
+    assert [r["setting"] for r in records] == ["small", "adam"]
+    assert records[1]["changes"] == {"a2c": {"optimizer": "adam"}}
+    assert (out / "table.md").read_text().count("| M1S1 |") == 2 and (out / "sweep.png").stat().st_size > 0
+    assert "optimizer = \"adam\"" in (out / "configs" / "adam.toml").read_text()
+    sweep.run(path, out)  # nothing left to do
+    assert len(sweep.done_runs(out)) == 2
+    path.write_text(text.replace("'adam'", "'rmsprop'"))
+    sweep.run(path, out, only=("adam",))
+    again = sweep.done_runs(out)
+    assert len(again) == 3 and again[-1]["setting"] == "adam" and again[-1]["sha"] != records[1]["sha"]
+    assert json.loads((out / "runs.jsonl").read_text().splitlines()[-1])["changes"] == {"a2c": {"optimizer": "rmsprop"}}
