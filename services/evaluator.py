@@ -26,7 +26,6 @@ Metrics (docs/metrics), per subtask S:
 from __future__ import annotations
 
 import collections
-import csv
 import json
 import logging
 import os
@@ -122,13 +121,11 @@ def next_mark(frames: int, every: int) -> int:
 
 
 def last_evaluated(run_dir: Path) -> int | None:
-    """Frames of the last row of eval.csv, None if there is none."""
-    path = Path(run_dir) / f"{EVAL_NAME}.csv"
-    if not path.exists():
-        return None
-    with path.open(newline="") as f:
-        rows = [r for r in csv.DictReader(f) if r.get("frames")]
-    return int(float(rows[-1]["frames"])) if rows else None
+    """Frames of the last complete row of eval.jsonl (the rows' source of truth), None if there is none."""
+    from common.runlog import last_row
+
+    row = last_row(Path(run_dir), EVAL_NAME)
+    return None if row is None else int(row["frames"])
 
 
 def evaluate_weights(cfg: EvalConfig, weights: messages.Weights) -> dict[str, float]:
@@ -251,13 +248,15 @@ class _EvalProcess:
 
 def run(cfg: EvalConfig, stop: threading.Event) -> int:
     """Evaluate at every mark until stopped (or past max_frames); returns the evaluations made."""
-    from common.checkpoint import write_atomic
+    from common.checkpoint import DiskFaults, write_atomic
     from common.runlog import RunLog
 
     run_dir = Path(cfg.run_dir)
+    # Rows at or below the last kept frames are never written again: evaluation resumes at the next mark.
     done = last_evaluated(run_dir) if cfg.resume else None
     mark = 0 if done is None else next_mark(done, cfg.eval_every)
-    runlog = RunLog(run_dir, EVAL_NAME, cfg.columns(), tensorboard=cfg.tensorboard, tb_every=0.0)
+    faults = DiskFaults(log)
+    runlog = RunLog(run_dir, EVAL_NAME, cfg.columns(), faults, tensorboard=cfg.tensorboard, tb_every=0.0)
     rejections = Rejections(log)
     inbox = Inbox(1, cfg.max_message_bytes)  # only the newest weights matter
     pending: collections.deque[tuple[messages.Weights, bytes]] = collections.deque()  # marks not yet evaluated
@@ -275,8 +274,9 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
         w = decode_or_count(payload, key, messages.Weights, rejections, check)
         if w is None or w.frames < mark:
             return
-        if not saved:
-            write_atomic(pending_dir / f"{w.frames:015d}.msgpack", payload)
+        if not saved:  # on a full disk the mark is still evaluated, but a restart before then loses it
+            path = pending_dir / f"{w.frames:015d}.msgpack"
+            faults.attempt(path, write_atomic, path, payload)
         pending.append((w, payload))
         mark = next_mark(w.frames, cfg.eval_every)
         final = bool(cfg.max_frames) and w.frames >= cfg.max_frames
@@ -332,7 +332,8 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
                     log.info("frames %d (version %d): %s in %.1f s; %d waiting", busy.frames, busy.version,
                              "  ".join(f"{k.split('/', 2)[2]} {v:.3f}" for k, v in values.items() if "length" not in k),
                              time.monotonic() - t0, len(pending))
-                    (pending_dir / f"{busy.frames:015d}.msgpack").unlink(missing_ok=True)
+                    done_path = pending_dir / f"{busy.frames:015d}.msgpack"  # left on a read-only disk: --resume skips it
+                    faults.attempt(done_path, done_path.unlink, True)
                     busy = None
                 child.check_alive()
         finally:

@@ -30,7 +30,7 @@ log = logging.getLogger("tscl.learner")
 METRIC_COLUMNS = (
     "version", "frames", "time", "charts/fps", "losses/policy", "losses/value", "losses/entropy",
     "losses/total", "charts/entropy", "charts/grad_norm", "charts/policy_lag", "charts/workers",
-    "counts/dropped_stale", "counts/dropped_inbox", "counts/rejected", "counts/skipped_nonfinite",
+    "counts/dropped_stale", "counts/dropped_inbox", "counts/rejected", "counts/skipped_nonfinite", "counts/save_errors",
 )
 
 
@@ -112,7 +112,8 @@ class LiveSet:
 
 def run(cfg: LearnerConfig, stop: threading.Event) -> int:
     """Train until `stop` is set or `max_frames` is reached; returns the final version."""
-    from common.training import CHECKPOINT_NAME, Trainer
+    from common.checkpoint import DiskFaults
+    from common.training import CHECKPOINT_NAME, SNAPSHOT_DIR, Trainer
 
     run_dir = Path(cfg.run_dir)
     trainer = Trainer(cfg.model, cfg.a2c, seed=cfg.seed)
@@ -132,7 +133,9 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
     elif cfg.resume:
         log.info("no checkpoint in %s: starting fresh", run_dir)
 
-    runlog = RunLog(run_dir, "learner_metrics", METRIC_COLUMNS, tensorboard=cfg.tensorboard)
+    # A full or read-only disk costs checkpoints and rows (logged, counted, retried), never the run.
+    faults = DiskFaults(log)
+    runlog = RunLog(run_dir, "learner_metrics", METRIC_COLUMNS, faults, tensorboard=cfg.tensorboard)
     rejections = Rejections(log)
     inbox = Inbox(cfg.inbox_capacity, cfg.max_message_bytes)
     live = LiveSet()
@@ -166,7 +169,8 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
 
         def counters() -> dict[str, float]:
             return {"counts/dropped_stale": counts["dropped_stale"], "counts/dropped_inbox": inbox.dropped + inbox.oversized,
-                    "counts/rejected": rejections.total, "counts/skipped_nonfinite": counts["skipped_nonfinite"]}
+                    "counts/rejected": rejections.total, "counts/skipped_nonfinite": counts["skipped_nonfinite"],
+                    "counts/save_errors": faults.count}
 
         def publish_metrics(values: dict[str, float]) -> None:
             reported[0] = time.monotonic()
@@ -251,12 +255,12 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
                 runlog.write(trainer.frames, row)
                 publish_metrics({k: v for k, v in row.items() if "/" in k})
                 if trainer.updates % cfg.checkpoint_every == 0:
-                    trainer.save(run_dir)
+                    faults.attempt(ckpt, trainer.save, run_dir)
                 if cfg.snapshot_every and trainer.frames // cfg.snapshot_every > frames_last_snapshot // cfg.snapshot_every:
-                    trainer.snapshot(run_dir)
-                    frames_last_snapshot = trainer.frames
+                    if faults.attempt(run_dir / SNAPSHOT_DIR, trainer.snapshot, run_dir):
+                        frames_last_snapshot = trainer.frames
         finally:
-            trainer.save(run_dir)
+            faults.attempt(ckpt, trainer.save, run_dir)
             runlog.close()
             token.undeclare()
             log.info("learner stopped at version %d, %d frames", trainer.version, trainer.frames)

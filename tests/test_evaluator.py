@@ -38,9 +38,11 @@ def test_columns_cover_every_subtask_and_policy():
     assert not any("sampled" in c for c in cols) and len(cols) == 3 + 2 * 3
 
 
-def test_last_evaluated_reads_the_last_row(tmp_path):
+def test_last_evaluated_reads_the_last_complete_row(tmp_path):
     assert last_evaluated(tmp_path) is None
-    (tmp_path / "eval.csv").write_text("frames,version\n0,0\n1040,13\n")
+    # The JSONL is the source of truth: its last row may be one the CSV missed, and a torn line is no row.
+    (tmp_path / "eval.csv").write_text("frames,version\n0,0\n")
+    (tmp_path / "eval.jsonl").write_text('{"frames": 0, "version": 0}\n{"frames": 1040, "version": 13}\n{"fram')
     assert last_evaluated(tmp_path) == 1040
 
 

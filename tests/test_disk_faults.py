@@ -1,0 +1,230 @@
+"""Full and read-only disks (issue 12): a save fails whole, is logged once, and is retried; nothing good is lost.
+
+The disk is real: a small tmpfs mounted for the test (root and mount(8) needed; skipped, with
+the reason, where that is impossible), filled to ENOSPC or remounted read-only (EROFS).
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import logging
+import signal
+import subprocess
+
+import pytest
+import torch
+
+from common.checkpoint import DiskFaults, load_torch, save_torch
+from common.journal import Journal
+from common.runlog import LineFile, RunLog
+from tests.conftest import wait_for
+from tests.test_distributed import metrics, start_system
+
+pytestmark = pytest.mark.timeout(120)
+
+
+class SmallDisk:
+    def __init__(self, path):
+        self.path = path
+        self._filler = path / "filler"
+
+    def fill(self) -> None:
+        """Write until the disk refuses another byte."""
+        with open(self._filler, "ab", buffering=0) as f:
+            for block in (1 << 16, 1 << 12, 1):
+                try:
+                    while True:
+                        f.write(b"\0" * block)
+                except OSError as exc:
+                    assert exc.errno == errno.ENOSPC, exc
+
+    def free(self) -> None:
+        self._filler.unlink(missing_ok=True)
+
+    def read_only(self, on: bool) -> None:
+        """Remount (refused while a file on it is open for writing: tests with open logs fill it instead)."""
+        subprocess.run(["mount", "-o", f"remount,{'ro' if on else 'rw'}", str(self.path)], check=True)
+
+    def files(self) -> set[str]:
+        return {p.name for p in self.path.iterdir()} - {"filler"}
+
+
+@pytest.fixture
+def disk(tmp_path):
+    path = tmp_path / "disk"
+    path.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(path)], capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here (needs root): {r.stderr.strip()}")
+    try:
+        yield SmallDisk(path)
+    finally:
+        subprocess.run(["umount", "-l", str(path)], check=False)
+
+
+def faults(caplog) -> DiskFaults:
+    caplog.set_level(logging.INFO, logger="tscl.test")
+    return DiskFaults(logging.getLogger("tscl.test"))
+
+
+def errors(caplog) -> list[str]:
+    return [r.getMessage() for r in caplog.records if r.levelno >= logging.ERROR]
+
+
+# --- atomic files -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("fault", ["full", "read-only"])
+def test_a_failed_checkpoint_save_keeps_the_previous_one(disk, caplog, fault):
+    path = disk.path / "checkpoint.pt"
+    save_torch(path, {"w": torch.zeros(1000), "version": 1})
+    f = faults(caplog)
+    disk.fill() if fault == "full" else disk.read_only(True)
+    for version in (2, 3):  # two failed saves: one line, two counted
+        assert not f.attempt(path, save_torch, path, {"w": torch.ones(200_000), "version": version})
+    assert load_torch(path)["version"] == 1
+    assert disk.files() == {"checkpoint.pt"}, "no temp file is left behind"
+    assert f.count == 2 and len(errors(caplog)) == 1
+    assert str(path) in errors(caplog)[0]
+    assert ("No space left" if fault == "full" else "Read-only") in errors(caplog)[0]
+    disk.free() if fault == "full" else disk.read_only(False)
+    assert f.attempt(path, save_torch, path, {"w": torch.ones(200_000), "version": 4})
+    assert load_torch(path)["version"] == 4
+    assert any("again after 2 failed attempts" in r.getMessage() for r in caplog.records)
+
+
+# --- append-only files ------------------------------------------------------------------------
+
+
+def test_an_append_cut_short_by_a_full_disk_leaves_the_file_as_it_was(disk):
+    log = LineFile(disk.path / "rows.jsonl")
+    log.append(b'{"a": 1}\n')
+    disk.fill()
+    big = b'{"b": "' + b"x" * 100_000 + b'"}\n'  # larger than any space left: a part may be written first
+    with pytest.raises(OSError) as info:
+        log.append(big)
+    assert info.value.errno == errno.ENOSPC and info.value.filename == str(log.path)
+    assert (disk.path / "rows.jsonl").read_bytes() == b'{"a": 1}\n'
+    disk.free()
+    log.append(b'{"c": 3}\n')
+    assert (disk.path / "rows.jsonl").read_bytes() == b'{"a": 1}\n{"c": 3}\n'
+    log.close()
+
+
+def test_a_torn_last_line_is_cut_off_on_open(tmp_path):
+    path = tmp_path / "rows.jsonl"
+    path.write_bytes(b'{"a": 1}\n{"a": 2}\n{"a": ')
+    log = LineFile(path)
+    assert log.size == 18 and path.read_bytes() == b'{"a": 1}\n{"a": 2}\n'
+    log.append(b'{"a": 3}\n')
+    log.close()
+    assert [json.loads(x)["a"] for x in path.read_text().splitlines()] == [1, 2, 3]
+
+
+def test_run_log_rows_wait_out_a_full_disk_in_order(disk, caplog):
+    cols = ("version", "frames", "losses/total")
+    f = faults(caplog)
+    rl = RunLog(disk.path, "m", cols, f, tensorboard=False)
+    rl.write(10, {"version": 1, "frames": 10, "losses/total": 0.5})
+    disk.fill()
+    for v in (2, 3, 4):  # a row larger than a page: the file's last page has no room for it
+        rl.write(10 * v, {"version": v, "frames": 10 * v, "losses/total": 0.5, "note": "x" * 5000})
+    assert f.count == 3 and len(errors(caplog)) == 1 and "m.jsonl" in errors(caplog)[0]
+    disk.free()
+    rl.write(50, {"version": 5, "frames": 50, "losses/total": 0.5})
+    rl.close()
+    rows = [json.loads(x) for x in (disk.path / "m.jsonl").read_text().splitlines()]
+    assert [r["version"] for r in rows] == [1, 2, 3, 4, 5]
+    csv_lines = (disk.path / "m.csv").read_text().splitlines()
+    assert csv_lines[0] == ",".join(cols) and [x.split(",")[0] for x in csv_lines[1:]] == ["1", "2", "3", "4", "5"]
+
+
+def test_run_log_reopened_after_a_kill_between_its_two_files(tmp_path, caplog):
+    cols = ("version", "frames")
+    (tmp_path / "m.jsonl").write_text('{"version": 1, "frames": 10}\n{"version": 2, "frames": 20}\n{"versi')
+    (tmp_path / "m.csv").write_text("version,frames\n1,10\n")  # killed before the second row's CSV line
+    rl = RunLog(tmp_path, "m", cols, faults(caplog), tensorboard=False)
+    rl.write(30, {"version": 3, "frames": 30})
+    rl.close()
+    assert (tmp_path / "m.jsonl").read_text().splitlines()[-1] == '{"version": 3, "frames": 30}'
+    assert len((tmp_path / "m.jsonl").read_text().splitlines()) == 3
+    assert (tmp_path / "m.csv").read_text() == "version,frames\n1,10\n2,20\n3,30\n"
+
+
+# --- the journal: state file and decisions log ------------------------------------------------
+
+
+def rows(*steps: int) -> list[str]:
+    return [json.dumps({"teacher_step": s}) + "\n" for s in steps]
+
+
+def logged(path) -> list[int]:
+    return [json.loads(x)["teacher_step"] for x in path.read_text().splitlines()]
+
+
+def test_journal_repairs_a_log_left_behind_by_a_kill(tmp_path, caplog):
+    state, log = tmp_path / "state.json", tmp_path / "log.jsonl"
+    j = Journal(state, log, faults(caplog))
+    assert j.open(resume=True) is None
+    assert j.commit({"step": 2}, rows(1, 2)) and j.commit({"step": 4}, rows(3, 4))
+    j.close()
+    assert logged(log) == [1, 2, 3, 4]
+    # Killed after the commit of 3 and 4, with only half of 3 in the log.
+    log.write_text("".join(rows(1, 2)) + rows(3)[0][:7])
+    j = Journal(state, log, faults(caplog))
+    assert j.open(resume=True) == {"step": 4}
+    assert logged(log) == [1, 2, 3, 4]
+    assert j.commit({"step": 5}, rows(5))
+    j.close()
+    assert logged(log) == [1, 2, 3, 4, 5]
+    # A log ahead of its state is not something a kill makes: refused, naming both files.
+    log.write_text("".join(rows(1, 2, 3, 4, 5, 6)))
+    with pytest.raises(ValueError, match="not from the same run"):
+        Journal(state, log, faults(caplog)).open(resume=True)
+
+
+def test_journal_commits_nothing_on_a_full_disk_then_catches_up(disk, caplog):
+    state, log = disk.path / "state.json", disk.path / "log.jsonl"
+    f = faults(caplog)
+    j = Journal(state, log, f)
+    assert j.commit({"step": 1}, rows(1))
+    disk.fill()
+    assert not j.commit({"step": 2, "pad": "x" * 10_000}, rows(2))
+    assert json.loads(state.read_text())["step"] == 1 and logged(log) == [1]
+    disk.free()
+    assert j.commit({"step": 2}, rows(2))
+    j.close()
+    assert logged(log) == [1, 2] and disk.files() == {"state.json", "log.jsonl"}
+    assert Journal(state, log, f).open(resume=True) == {"step": 2}
+
+
+# --- services on a full disk, as processes ----------------------------------------------------
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(240)
+def test_learner_on_a_full_disk_keeps_training_and_its_last_checkpoint(disk, procs, endpoint, tmp_path):
+    config = tmp_path / "tscl.toml"
+    config.write_text("[learner]\ncheckpoint_every = 2\n")
+    learner, workers = start_system(procs, endpoint, disk.path, mode="async", extra=("--config", str(config)))
+    wait_for(lambda: len(metrics(disk.path)) >= 6, 90, what="training and a checkpoint")
+    disk.fill()
+    wait_for(lambda: "cannot write" in procs.log(learner), 60, what="the failed save's log line")
+    wait_for(lambda: procs.log(learner).count("cannot write") >= 2, 60, what="both the rows and the checkpoint failing")
+    assert learner.poll() is None, procs.log(learner)
+    before = torch.load(disk.path / "checkpoint.pt", weights_only=True)["version"]
+    assert not [n for n in disk.files() if n.endswith(".tmp")]
+    disk.free()
+    wait_for(lambda: "checkpoint.pt again after" in procs.log(learner), 60, what="the checkpoint saved again")
+    assert torch.load(disk.path / "checkpoint.pt", weights_only=True)["version"] > before
+    procs.stop(learner, signal.SIGTERM)
+    versions = [r["version"] for r in metrics(disk.path)]
+    assert versions == list(range(1, len(versions) + 1)), "rows held back while the disk was full are written, in order"
+    assert metrics(disk.path)[-1]["counts/save_errors"] >= 2
+    assert all(w.poll() is None for w in workers)
+    out = procs.log(learner)
+    # One line per file for the whole outage, however many saves failed.
+    assert out.count("cannot write") == len({line.split("cannot write ")[1].split(":")[0]
+                                             for line in out.splitlines() if "cannot write" in line})
+    assert "Traceback" not in out
