@@ -3,9 +3,20 @@
 Wiring only: the curricula live in `common.curricula` and know nothing of zenoh. Each
 (worker, env slot) runs the subtask of its last assignment; when it has run the assigned
 number of episodes, the teacher decides again for that slot. A worker that appears (its
-liveliness token) gets an assignment for all its slots at once. The state (curriculum, slot
-counters) is saved atomically to the run folder and restored with --resume; workers keep
-their last assignment while the teacher is away.
+liveliness token) gets an assignment for all its slots at once. Workers keep their last
+assignment while the teacher is away.
+
+Continuity (issue 12): a decision is durable before it is published. The state (curriculum,
+slot counters) and the decisions made since the last save are committed together to
+teacher_state.json (`common.journal`), then appended to teacher_decisions.jsonl, then
+published; episodes waiting in the inbox are decided in one batch per commit. After a
+SIGKILL, --resume loads exactly the state that made the log's last decision and repairs the
+log (a torn line cut, committed decisions that missed it appended), so teacher steps never go
+back or repeat a published decision, and the curriculum's Q, buffers and random generator are
+those behind the decisions kept. Episodes whose decisions were not committed are lost with the
+process, like an update after the learner's last checkpoint. While the run folder cannot be
+written (disk full, read-only) the teacher decides nothing new and retries the commit every
+`save_every_s`; episodes wait in its inbox (the oldest dropped beyond its capacity, counted).
 """
 
 from __future__ import annotations
@@ -37,7 +48,8 @@ class TeacherConfig:
     resume: bool = False
     """Continue from the run folder's teacher state."""
     save_every_s: float = 1.0
-    """Longest time between state saves while decisions are being made."""
+    """Longest time between state saves of episodes that made no decision (a decision is saved
+    before it is published), and between retries of a save that failed."""
     grid_file: str | None = None
     """TOML file with a custom subtask grid (default: SPEC section 3's)."""
     max_message_bytes: int = 64 * 1024
@@ -128,14 +140,17 @@ def run(cfg: TeacherConfig, stop: threading.Event) -> Teacher:
 
     import zenoh
 
-    from common.checkpoint import load_json, save_json
+    from common.checkpoint import DiskFaults
+    from common.journal import Journal
 
     teacher = Teacher(cfg)
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    state_path = run_dir / STATE_NAME
-    if cfg.resume and state_path.exists():
-        teacher.load_state_dict(load_json(state_path))
+    faults = DiskFaults(log)
+    journal = Journal(run_dir / STATE_NAME, run_dir / DECISIONS_NAME, faults)
+    saved = journal.open(cfg.resume)
+    if saved is not None:
+        teacher.load_state_dict(saved)
         log.info("resumed teacher state at step %d (%d decisions)", teacher.curriculum.step, teacher.decisions)
     rejections = Rejections(log)
     episodes = Inbox(100_000, cfg.max_message_bytes)
@@ -153,56 +168,69 @@ def run(cfg: TeacherConfig, stop: threading.Event) -> Teacher:
         if m is not None and m.source == "learner":
             teacher.frames = max(teacher.frames, m.frames)  # frames never go backwards for pacing
 
-    decisions_log = open(run_dir / DECISIONS_NAME, "a", buffering=1)
+    def on_episode(key: str, payload: bytes):
+        e = decode_or_count(payload, key, messages.Episode, rejections, partial(check_episode, key))
+        try:
+            return None if e is None else teacher.on_episode(e)
+        except ValueError as exc:
+            rejections.add("episode", key, exc)
+            return None
+
     with open_session(cfg.zenoh) as session:
         decision_pub = reliable_publisher(session, topics.decisions(cfg.run))
         metrics_pub = session.declare_publisher(topics.metrics(cfg.run, "teacher"))
         assign_pubs: dict[str, zenoh.Publisher] = {}
+        made: list[tuple[messages.Assignment, messages.Decision]] = []  # decided, not yet committed
 
-        def publish(out) -> None:
-            assignment, decision = out
-            if assignment.worker not in assign_pubs:
-                assign_pubs[assignment.worker] = reliable_publisher(session, topics.assignment(cfg.run, assignment.worker))
-            assign_pubs[assignment.worker].put(messages.encode(assignment))
-            decision_pub.put(messages.encode(decision))
-            decisions_log.write(json.dumps({"v": messages.SCHEMA_VERSION, "kind": decision.kind,
-                                            **dataclasses.asdict(decision)}) + "\n")
+        def commit() -> bool:
+            """Save the state with the decisions made since the last commit, then publish them."""
+            rows = [json.dumps({"v": messages.SCHEMA_VERSION, "kind": d.kind, **dataclasses.asdict(d)}) + "\n"
+                    for _, d in made]
+            if not journal.commit(teacher.state_dict(), rows):
+                return False
+            for assignment, decision in made:
+                if assignment.worker not in assign_pubs:
+                    assign_pubs[assignment.worker] = reliable_publisher(session, topics.assignment(cfg.run, assignment.worker))
+                assign_pubs[assignment.worker].put(messages.encode(assignment))
+                decision_pub.put(messages.encode(decision))
+            made.clear()
+            return True
 
         session.declare_subscriber(topics.episodes(cfg.run), episodes)
         session.declare_subscriber(topics.metrics(cfg.run, "learner"), on_metrics)
         session.liveliness().declare_subscriber(topics.alive(cfg.run, "worker"), on_alive, history=True)
         token = session.liveliness().declare_token(topics.alive(cfg.run, "teacher", "teacher"))
         log.info("teacher up: curriculum %s", teacher.curriculum.name)
-        saved_at, dirty = time.monotonic(), False
+        saved_at, dirty, failing = time.monotonic(), False, False
         reported = time.monotonic()
         try:
             while not stop.is_set():
-                while not joins.empty():
-                    publish(teacher.on_worker(joins.get()))
-                    dirty = True
-                item = episodes.get(timeout=0.05)
-                if item is not None:
-                    e = decode_or_count(item[1], item[0], messages.Episode, rejections, partial(check_episode, item[0]))
-                    try:
-                        out = None if e is None else teacher.on_episode(e)
-                    except ValueError as exc:
-                        rejections.add("episode", item[0], exc)
-                        e = out = None
-                    dirty = dirty or e is not None
-                    if out is not None:
-                        publish(out)
-                if dirty and time.monotonic() - saved_at >= cfg.save_every_s:
-                    save_json(state_path, teacher.state_dict())
-                    saved_at, dirty = time.monotonic(), False
+                if made:  # their commit failed: nothing new is decided until they are committed
+                    stop.wait(0.05)
+                else:
+                    while not joins.empty():
+                        made.append(teacher.on_worker(joins.get()))
+                    first = episodes.get(timeout=0.05)
+                    for key, payload in [first, *episodes.drain()] if first is not None else []:
+                        dirty = True  # a rejected episode changes nothing, but saving again is harmless
+                        out = on_episode(key, payload)
+                        if out is not None:
+                            made.append(out)
+                # Decisions are committed at once; episodes alone, and retries after a failure, every save_every_s.
+                if (made and not failing) or ((made or dirty) and time.monotonic() - saved_at >= cfg.save_every_s):
+                    failing = not commit()
+                    dirty = dirty and failing
+                    saved_at = time.monotonic()
                 if time.monotonic() - reported >= 2.0:
                     reported = time.monotonic()
                     metrics_pub.put(messages.encode(messages.Metrics(
                         source="teacher", version=teacher.curriculum.step, frames=teacher.frames, time=time.time(),
                         values={"curriculum/decisions": teacher.decisions, "counts/rejected": rejections.total,
-                                "counts/dropped_inbox": episodes.dropped + episodes.oversized})))
+                                "counts/dropped_inbox": episodes.dropped + episodes.oversized,
+                                "counts/save_errors": faults.count})))
         finally:
-            save_json(state_path, teacher.state_dict())
-            decisions_log.close()
+            commit()
+            journal.close()
             token.undeclare()
             log.info("teacher stopped at step %d after %d decisions", teacher.curriculum.step, teacher.decisions)
     return teacher
