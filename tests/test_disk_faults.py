@@ -228,3 +228,38 @@ def test_learner_on_a_full_disk_keeps_training_and_its_last_checkpoint(disk, pro
     assert out.count("cannot write") == len({line.split("cannot write ")[1].split(":")[0]
                                              for line in out.splitlines() if "cannot write" in line})
     assert "Traceback" not in out
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(180)
+def test_teacher_on_a_full_disk_holds_its_decisions_until_they_are_saved(disk, procs, endpoint):
+    from tests.test_teacher_service import Client, decisions_logged, episode, start_teacher
+
+    procs.start("router", "--listen", endpoint, name="router")
+    t = start_teacher(procs, endpoint, disk.path, "--curriculum", "online")
+    c = Client(endpoint)
+    try:
+        wait_for(lambda: c.alive("teacher") or t.poll() is not None, 60, what="the teacher's liveliness token")
+        c.join()
+        wait_for(lambda: c.decisions, 20, what="the all-slots decision")
+        for i in range(20):
+            c.send(episode(ret=i / 20, env=i % 4))
+        wait_for(lambda: len(c.decisions) >= 21, 20, what="a decision per episode")
+        disk.fill()
+        for i in range(30):
+            c.send(episode(ret=i / 30, env=i % 4))
+        wait_for(lambda: "cannot write" in procs.log(t), 20, what="the failed commit's log line")
+        assert t.poll() is None, procs.log(t)
+        # Not committed, so not published: what a restart would load is what the workers were told.
+        assert len(c.decisions) == 21 and len(decisions_logged(disk.path)) == 21
+        disk.free()
+        wait_for(lambda: len(c.decisions) >= 51, 20, what="the held decisions, once saved")
+        assert procs.stop(t) == 0, procs.log(t)
+        wire = c.decoded()
+    finally:
+        c.close()
+    logged = decisions_logged(disk.path)
+    assert logged == wire and [r["teacher_step"] for r in logged] == list(range(51))
+    out = procs.log(t)
+    assert out.count("cannot write") == 1 and "teacher_state.json: No space left on device" in out
+    assert "teacher_state.json again after" in out and "Traceback" not in out

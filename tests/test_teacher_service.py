@@ -300,6 +300,69 @@ def test_teacher_over_zenoh_survives_garbage_and_sigkill(procs, endpoint, tmp_pa
     assert json.loads(state_path.read_text())["curriculum"]["step"] >= after[-1]
 
 
+def decisions_logged(run_dir) -> list[dict]:
+    return [json.loads(line) for line in (run_dir / DECISIONS_NAME).read_text().splitlines()]
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(240)
+def test_teacher_killed_again_and_again_never_repeats_or_loses_a_decision(procs, endpoint, tmp_path, client):
+    """Issue 12: SIGKILLs at random points of a steady stream of episodes, each followed by --resume."""
+    run_dir = tmp_path / "run"
+    procs.start("router", "--listen", endpoint, name="router")
+    c = client()
+    c.join()
+    sending = threading.Event()
+    rng = np.random.default_rng(12)
+
+    def feed():
+        i = 0
+        while sending.is_set():
+            subtask = c.got_assignments()[-1].subtask if c.assignments else "M1S1"
+            c.send(episode(subtask=subtask, ret=float(rng.uniform(0, 1)), env=i % 4))
+            i += 1
+            time.sleep(0.003)
+
+    t = start_teacher(procs, endpoint, run_dir, "--curriculum", "online", "--resume")  # nothing to resume yet
+    feeder = threading.Thread(target=feed)
+    sending.set()
+    feeder.start()
+    try:
+        for k in range(4):
+            seen = len(c.decisions)
+            wait_for(lambda: len(c.decisions) > seen + 150 or t.poll() is not None, 60, what="decisions")
+            assert t.poll() is None, procs.log(t)
+            time.sleep(float(rng.uniform(0, 0.2)))  # a random point: mid-commit, mid-append or mid-publish
+            procs.stop(t, signal.SIGKILL)
+            t = start_teacher(procs, endpoint, run_dir, "--curriculum", "online", "--resume", name=f"teacher{k + 2}")
+        seen = len(c.decisions)
+        wait_for(lambda: len(c.decisions) > seen + 150 or t.poll() is not None, 60, what="decisions after the last kill")
+    finally:
+        sending.clear()
+        feeder.join(10)
+    assert procs.stop(t) == 0, procs.log(t)
+    wire, logged = c.decoded(), decisions_logged(run_dir)
+    assert all(set(r) == DECISION_FIELDS for r in logged)
+    steps = [r["teacher_step"] for r in logged]
+    # Nothing goes back, on the wire or in the file.
+    assert steps == sorted(steps), "a teacher step went backwards in the decisions file"
+    assert [r["teacher_step"] for r in wire] == sorted(r["teacher_step"] for r in wire)
+    # One decision per episode (episodes_per_decision is 1) and one per join: from one row to the next the
+    # step goes up by one, or stays for a join's all-slots decision. Nothing repeated, nothing missing.
+    for a, b in zip(logged, logged[1:]):
+        assert (b["teacher_step"] - a["teacher_step"], b["env"] == -1) in ((1, False), (0, True)), (a, b)
+    assert sum(r["env"] == -1 for r in logged) == 5  # the first start and each of the 4 restarts
+    # Every published decision is in the file, identical and in order (the file may also hold one that
+    # was committed but not yet published when a kill came).
+    kept = iter(logged)
+    assert all(any(r == x for x in kept) for r in wire), "a published decision is missing from the file"
+    assert len(wire) >= len(logged) - 4 * 64
+    # The curriculum saved is the one behind the last decision kept.
+    state = json.loads((run_dir / STATE_NAME).read_text())
+    assert state["curriculum"]["step"] == steps[-1]
+    assert state["curriculum"]["algo"]["q"] == logged[-1]["q"]
+
+
 @pytest.mark.integration
 @pytest.mark.timeout(120)
 def test_monitor_json_prints_one_decision_per_line(procs, endpoint, tmp_path, client):
