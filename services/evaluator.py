@@ -63,8 +63,10 @@ class EvalConfig:
     """Subtasks to evaluate on (default: the target task)."""
     policies: tuple[str, ...] = POLICIES
     """greedy (argmax of pi) and/or sampled (actions drawn from pi, with a fixed seed per evaluation)."""
-    batch: int = 32
-    """Environments stepped together in one evaluation batch."""
+    batch: int = 256
+    """Environments stepped together in one evaluation batch. Inference costs about the same for 32
+    or 200 observations, so wide batches are cheap: 200 untrained M3S3 episodes took 2.8 CPU-s in
+    batches of 32 and 0.8 in one batch of 200."""
     max_frames: int = 0
     """Exit once weights with at least this many frames are evaluated (0: run until stopped)."""
     resume: bool = False
