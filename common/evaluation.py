@@ -7,7 +7,7 @@ import numpy as np
 from common.rollout import EVAL_SEEDS
 
 
-def evaluate(policy, subtask: str, episodes: int, *, batch: int = 32, first_seed: int = EVAL_SEEDS[0]) -> dict[str, float]:
+def evaluate(policy, subtask: str, episodes: int, *, batch: int = 256, first_seed: int = EVAL_SEEDS[0]) -> dict[str, float]:
     """Run `episodes` episodes with seeds first_seed, first_seed+1, ...; every one is counted, long or short."""
     from common import tokenizer
     from common.household import HouseholdEnv
