@@ -640,6 +640,7 @@ def sweep(
     file: Annotated[Path, typer.Argument(help="Sweep file: [sweep] options, [base.TABLE] and [settings.NAME.TABLE] (see lab/sweeps/).")],
     out: Annotated[Path, typer.Option("--out", help="Folder of runs.jsonl, table.md, sweep.png and the settings' configs.")] = Path("results/sweep"),
     only: Annotated[Optional[list[str]], typer.Option("--only", help="Settings to run (repeatable; default all).")] = None,
+    seed: Annotated[Optional[list[int]], typer.Option("--seed", help="Seeds to run (repeatable; default 0 .. [sweep] seeds - 1).")] = None,
 ) -> None:
     """Settings of tscl up compared by frames and seconds to held-out success (resumable: run it again to go on)."""
     from lab import sweep as sweep_lab
@@ -652,7 +653,7 @@ def sweep(
         typer.echo(f"{r['setting']} {r['subtask']} seed {r['seed']}: {reached}; {r['fps']:,.0f} frames/s", err=True)
 
     with _CliError():
-        sweep_lab.run(file, out, only=tuple(only or ()), log=log)
+        sweep_lab.run(file, out, only=tuple(only or ()), seeds=tuple(seed or ()), log=log)
     typer.echo((out / "table.md").read_text())
 
 

@@ -78,8 +78,11 @@ def done_runs(out: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
-def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), log=None) -> list[dict]:
-    """Run every (setting, task, seed) not already in out/runs.jsonl, seed-major; returns all records."""
+def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds: tuple[int, ...] = (),
+        log=None) -> list[dict]:
+    """Run every (setting, task, seed) not already in out/runs.jsonl, seed-major; returns all records.
+
+    `only` and `seeds` narrow it to some settings and seeds (default: all, seeds 0..[sweep] seeds - 1)."""
     from common.config import dump_toml
 
     bench, settings, changes = load_sweep(path)
@@ -89,7 +92,9 @@ def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), log=No
     out = Path(out)
     (out / "configs").mkdir(parents=True, exist_ok=True)
     have = {(r["setting"], r["subtask"], r["seed"], r["sha"]) for r in done_runs(out)}
-    for seed in range(bench.seeds):
+    if any(s < 0 for s in seeds):
+        raise ValueError(f"--seed must be >= 0, got {min(seeds)}")
+    for seed in seeds or range(bench.seeds):
         for task in bench.tasks:
             for s in settings:
                 if only and s.name not in only:
