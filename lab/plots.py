@@ -91,13 +91,14 @@ def run_metrics(frames, success, budget: int) -> dict[str, float]:
 
 
 def condition_metrics(suite: dict, policy: str = "sampled") -> dict[str, dict[str, np.ndarray]]:
-    """Per condition, per metric, the per-seed values (runs without eval.csv are left out)."""
+    """Per condition, per metric, the per-seed values (runs without eval.csv are left out); "seed"
+    holds each value's seed."""
     col = f"eval/{suite['target']}/success_{policy}"
     out: dict[str, dict[str, list]] = {c["name"]: {} for c in suite["conditions"]}
     for r in suite["runs"]:
         if r["eval"] is None or col not in r["eval"] or r["condition"] not in out:
             continue
-        for k, v in run_metrics(r["eval"]["frames"], r["eval"][col], suite["budget"]).items():
+        for k, v in {**run_metrics(r["eval"]["frames"], r["eval"][col], suite["budget"]), "seed": r["seed"]}.items():
             out[r["condition"]].setdefault(k, []).append(v)
     return {c: {k: np.array(v) for k, v in m.items()} for c, m in out.items()}
 
@@ -143,13 +144,36 @@ def results_markdown(suite: dict, policy: str = "sampled") -> str:
                 cell += f" ({int(np.nansum(m['reached_' + key]))}/{n} reached)"
             cells.append(cell)
         lines.append(f"| {labels[name]} | {n} | " + " | ".join(cells) + " |")
-    lines += ["", f"## Differences from {labels[base]}", "",
-              "| condition | " + " | ".join(k[1] for k in keys) + " |", "|---|" + "---|" * len(keys)]
-    tests = {(name, key): stats.diff_test(m.get(key, []), metrics[base].get(key, []))
+    welch = {(name, key): stats.diff_test(m.get(key, []), metrics[base].get(key, []))
              for name, m in metrics.items() if name != base for key, _, _ in keys}
+    lines += _differences(f"## Differences from {labels[base]}", welch, metrics, labels, keys)
+    lines += ["Difference of means over seeds [95% Welch interval], the two-sided p-value of Welch's t-test, "
+              "and the same after Holm's correction over the "
+              f"{sum(math.isfinite(t.p) for t in welch.values())} tests of this table; significant: Holm p < 0.05. "
+              "(A bootstrap test is not used: with 3 seeds it rejects a true null about 1 time in 5.) "
+              "Frames to a threshold: first crossing, linearly interpolated "
+              "between evaluations; a seed that never reaches it counts as the budget (a lower bound).", ""]
+
+    def by_seed(m, key):
+        return dict(zip(m.get("seed", []), m.get(key, [])))
+
+    paired = {(name, key): stats.paired_test(by_seed(m, key), by_seed(metrics[base], key))
+              for name, m in metrics.items() if name != base for key, _, _ in keys}
+    signs = {k: stats.sign_test(by_seed(metrics[k[0]], k[1]), by_seed(metrics[base], k[1])) for k in paired}
+    lines += _differences(f"## Paired by seed, against {labels[base]}", paired, metrics, labels, keys, signs)
+    lines += ["Runs of one seed start from the same weights and are evaluated on the same held-out seeds, so the "
+              "difference is taken seed by seed: mean difference [95% paired t interval], the paired t-test's "
+              "two-sided p, Holm's correction over this table, and an exact sign test's p as a check that assumes "
+              "nothing about the differences' distribution (with n seeds it cannot go below 2 / 2^n).", ""]
+    return "\n".join(lines)
+
+
+def _differences(title: str, tests: dict, metrics: dict, labels: dict, keys: list, signs: dict | None = None) -> list[str]:
+    """A markdown table of (condition, metric) -> DiffTest with Holm's correction over it."""
     adjusted = dict(zip(tests, stats.holm([t.p for t in tests.values()])))
+    lines = ["", title, "", "| condition | " + " | ".join(k[1] for k in keys) + " |", "|---|" + "---|" * len(keys)]
     for name in metrics:
-        if name == base:
+        if not any(n == name for n, _ in tests):
             continue
         cells = []
         for key, _, frames in keys:
@@ -158,16 +182,12 @@ def results_markdown(suite: dict, policy: str = "sampled") -> str:
                 cells.append("n/a (needs 2 seeds each)")
                 continue
             sign = "+" if t.diff >= 0 else ""
+            sign_p = f", sign p{_p(signs[name, key])}" if signs is not None and math.isfinite(signs[name, key]) else ""
             cells.append(f"{sign}{_fmt(t.diff, frames)} [{_fmt(t.lo, frames)}, {_fmt(t.hi, frames)}], "
-                         f"p{_p(t.p)}, Holm p{_p(p_holm)}{' **significant**' if p_holm < 0.05 else ''}")
+                         f"p{_p(t.p)}, Holm p{_p(p_holm)}{sign_p}{' **significant**' if p_holm < 0.05 else ''}")
         lines.append(f"| {labels[name]} | " + " | ".join(cells) + " |")
-    lines += ["", "Difference of means over seeds [95% Welch interval], the two-sided p-value of Welch's t-test, "
-              "and the same after Holm's correction over the "
-              f"{sum(math.isfinite(t.p) for t in tests.values())} tests of this table; significant: Holm p < 0.05. "
-              "(A bootstrap test is not used: with 3 seeds it rejects a true null about 1 time in 5.) "
-              "Frames to a threshold: first crossing, linearly interpolated "
-              "between evaluations; a seed that never reaches it counts as the budget (a lower bound).", ""]
-    return "\n".join(lines)
+    lines.append("")
+    return lines
 
 
 def _p(p: float) -> str:

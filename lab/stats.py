@@ -11,6 +11,8 @@ Pure functions over numpy arrays; `lab/plots` reads the run folders and calls th
   choice, but with 3 seeds a condition has only 27 resamples, and the test rejected a true
   null 21% of the time at the 5% level (200 simulated normal pairs); Welch's test keeps its
   level at any n >= 2 when the per-seed values are near normal.
+- `paired_test` (with `sign_test` as a distribution-free check) compares two conditions seed
+  by seed: runs of one seed share the initial weights and the evaluation seeds.
 - `holm` corrects the p-values of one table for the number of tests in it (Holm 1979).
 """
 
@@ -212,3 +214,32 @@ def diff_test(a, b, alpha: float = 0.05) -> DiffTest:
     se = math.sqrt(va + vb)
     half = t_quantile(alpha, df) * se
     return DiffTest(diff, diff - half, diff + half, t_two_sided_p(diff / se, df))
+
+
+def paired_test(a: dict, b: dict, alpha: float = 0.05) -> DiffTest:
+    """Paired t-test of a - b over the seeds both have ({seed: value}; Student 1908).
+
+    Runs of one seed share the initial weights and the evaluation seeds, so their difference
+    removes the seed's own luck from the comparison; with at least two paired seeds. The
+    interval excludes 0 exactly when p < alpha.
+    """
+    seeds = sorted(s for s in a.keys() & b.keys() if math.isfinite(a[s]) and math.isfinite(b[s]))
+    d = np.array([a[s] - b[s] for s in seeds], float)
+    if len(d) < 2:
+        return DiffTest(float(d.mean()) if len(d) else math.nan, math.nan, math.nan, math.nan)
+    diff, se = float(d.mean()), float(d.std(ddof=1)) / math.sqrt(len(d))
+    if se == 0.0:
+        return DiffTest(diff, diff, diff, 1.0 if diff == 0.0 else 0.0)
+    half = t_quantile(alpha, len(d) - 1) * se
+    return DiffTest(diff, diff - half, diff + half, t_two_sided_p(diff / se, len(d) - 1))
+
+
+def sign_test(a: dict, b: dict) -> float:
+    """Exact two-sided sign test of a - b over paired seeds (ties dropped): a check on `paired_test`
+    that assumes nothing about the shape of the differences."""
+    d = [a[s] - b[s] for s in a.keys() & b.keys() if math.isfinite(a[s]) and math.isfinite(b[s]) and a[s] != b[s]]
+    n, k = len(d), sum(x > 0 for x in d)
+    if n == 0:
+        return math.nan
+    tail = sum(math.comb(n, i) for i in range(min(k, n - k) + 1)) / 2.0**n
+    return min(1.0, 2.0 * tail)

@@ -100,11 +100,13 @@ def test_results_table_finds_a_known_difference_on_files_and_not_a_null_one(tmp_
     metrics = plots.condition_metrics(suite)
     assert len(metrics["regular"]["auc"]) == 5
     assert metrics["regular"]["auc"].mean() > metrics["baseline"]["auc"].mean() + 0.2
-    diffs = plots.results_markdown(suite).split("## Differences")[1]
-    rows = {line.split("|")[1].strip(): line.split("|")[2:] for line in diffs.splitlines() if line.startswith("| ")}
-    auc, to50 = rows["B regular"][1], rows["B regular"][3]
-    assert "significant" in auc and "significant" in to50 and to50.strip().startswith("-")
-    assert "significant" not in rows["B anti"][1]
+    welch, paired = plots.results_markdown(suite).split("## Differences")[1].split("## Paired by seed")
+    for diffs in (welch, paired):
+        rows = {line.split("|")[1].strip(): line.split("|")[2:] for line in diffs.splitlines() if line.startswith("| ")}
+        auc, to50 = rows["B regular"][1], rows["B regular"][3]
+        assert "significant" in auc and "significant" in to50 and to50.strip().startswith("-")
+        assert "significant" not in rows["B anti"][1]
+    assert "sign p" in paired and "sign p" not in welch
 
 
 def test_segments_figure_only_where_there_are_manual_schedules(tmp_path):

@@ -135,3 +135,29 @@ def test_holm_keeps_the_chance_of_any_false_positive_in_a_table_near_the_level()
     # Uncorrected, over a quarter of the tables show a "difference" (Welch is a little conservative at
     # n = 3, so fewer than 1 - 0.95^12 = 46%); corrected, at most about 5%.
     assert raw >= 30 and corrected <= 20, (raw, corrected)
+
+
+def test_paired_test_by_hand():
+    a, b = {0: 0.5, 1: 0.7, 2: 0.6, 9: 0.9}, {0: 0.4, 1: 0.5, 2: 0.5}  # seed 9 has no pair
+    t = stats.paired_test(a, b)
+    # differences 0.1, 0.2, 0.1: mean 0.1333, sd 0.0577, se 0.0333, t = 4.0 on 2 df
+    assert t.diff == pytest.approx(0.13333, abs=1e-4)
+    assert t.p == pytest.approx(0.0572, abs=2e-3)  # two-sided t table, t = 4.0, df = 2
+    assert t.lo == pytest.approx(0.13333 - 4.303 * 0.033333, abs=2e-3) and (t.lo > 0) == (t.p < 0.05)
+    assert math.isnan(stats.paired_test({0: 1.0}, {0: 0.5}).p)
+
+
+def test_pairing_removes_the_seeds_own_spread():
+    # Seeds differ a lot from each other, but b is a steady 0.05 above a on every seed:
+    # Welch's unpaired test cannot see it, the paired test can.
+    rng = np.random.default_rng(1)
+    base = {s: float(v) for s, v in enumerate(rng.uniform(0.1, 0.9, 6))}
+    shifted = {s: v + 0.05 + float(rng.normal(0, 0.002)) for s, v in base.items()}
+    assert stats.diff_test(list(shifted.values()), list(base.values())).p > 0.3
+    assert stats.paired_test(shifted, base).p < 1e-4
+
+
+def test_sign_test_exact():
+    assert stats.sign_test({i: 1.0 for i in range(5)}, {i: 0.0 for i in range(5)}) == pytest.approx(2 / 32)
+    assert stats.sign_test({0: 1.0, 1: 0.0}, {0: 0.0, 1: 1.0}) == 1.0
+    assert math.isnan(stats.sign_test({0: 1.0}, {0: 1.0}))  # only a tie
