@@ -111,6 +111,7 @@ def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds:
                 if log is not None:
                     log(record)
                 write_results(out, [x.name for x in settings])
+    write_results(out, [x.name for x in settings])
     return done_runs(out)
 
 
@@ -142,6 +143,7 @@ def summary(records: list[dict], order: list[str]) -> list[dict]:
                          "frames": _median([h[0] if h else None for h in hits]),
                          "seconds": _median([h[1] if h else None for h in hits]),
                          "per_seed": [h[0] if h else None for h in hits],
+                         "last_success": statistics.median(r["evals"][-1][2] if r["evals"] else 0.0 for r in mine),
                          "fps": statistics.median(r["fps"] for r in mine),
                          "cpu_per_kframe": statistics.median(r["cpu_per_kframe"] for r in mine)})
     return rows
@@ -156,14 +158,16 @@ def write_results(out: Path, order: list[str]) -> None:
     records = done_runs(out)
     rows = summary(records, order)
     lines = ["| setting | change from the base | subtask | success | reached | frames (median) | seconds (median) | "
-             "frames per seed | frames/s | CPU-s / 1K frames |", "|" + " --- |" * 10]
+             "frames per seed | success at the end | frames/s | CPU-s / 1K frames |", "|" + " --- |" * 11]
     for r in rows:
         per_seed = ", ".join(f"{f // 1000:.0f}K" if f is not None else "-" for f in r["per_seed"])
         lines.append(f"| {r['setting']} | {_changes_text(r['changes'])} | {r['subtask']} | {r['threshold']:.0%} | "
                      f"{r['reached']}/{r['seeds']} | {_fmt(r['frames'], '{:,.0f}')} | {_fmt(r['seconds'], '{:.0f}')} | "
-                     f"{per_seed} | {r['fps']:,.0f} | {r['cpu_per_kframe']:.2f} |")
+                     f"{per_seed} | {r['last_success']:.0%} | {r['fps']:,.0f} | {r['cpu_per_kframe']:.2f} |")
     (out / "table.md").write_text("\n".join(lines) + "\n\nA run that did not reach a threshold by its frame budget "
-                                  "counts as slower than any that did (shown as -).\n")
+                                  "counts as slower than any that did (shown as -). Success at the end: the last "
+                                  "evaluation's (at the budget, or where the run stopped once every threshold was "
+                                  "passed). frames/s: frames over seconds from the start of `tscl up`, start-up included.\n")
     _plot(out, rows, order)
 
 
