@@ -111,9 +111,15 @@ def test_up_args_carry_the_run_config(tmp_path):
     assert "--resume" in ex.up_args(spec, cfg, tmp_path / "r", 7000, resume=True)
 
 
+def write_eval_rows(run_dir, frames):
+    """The evaluator's two files, eval.jsonl (the source of truth) and eval.csv, with rows at `frames`."""
+    (run_dir / "eval.csv").write_text("frames,version\n" + "".join(f"{f},{i}\n" for i, f in enumerate(frames)))
+    (run_dir / "eval.jsonl").write_text("".join(json.dumps({"frames": f, "version": i}) + "\n" for i, f in enumerate(frames)))
+
+
 def test_a_run_is_finished_when_its_summary_shows_the_budget_and_it_is_evaluated(tmp_path):
     assert not ex.finished(tmp_path, 100)
-    (tmp_path / "eval.csv").write_text("frames,version\n0,0\n100,5\n")
+    write_eval_rows(tmp_path, [0, 100])
     (tmp_path / "summary.json").write_text(json.dumps({"frames": 80}))
     assert not ex.finished(tmp_path, 100)
     (tmp_path / "summary.json").write_text(json.dumps({"frames": 120}))
@@ -124,7 +130,7 @@ def test_a_run_is_finished_when_its_summary_shows_the_budget_and_it_is_evaluated
     (tmp_path / "summary.json").write_text(json.dumps({"frames": 0}))
     (tmp_path / "learner_metrics.jsonl").write_text(json.dumps({"frames": 60}) + "\n" + json.dumps({"frames": 100}) + "\n")
     assert ex.finished(tmp_path, 100) and not ex.finished(tmp_path, 101)
-    (tmp_path / "eval.csv").write_text("frames,version\n0,0\n60,3\n")  # the budget's evaluation is missing
+    write_eval_rows(tmp_path, [0, 60])  # the budget's evaluation is missing
     assert not ex.finished(tmp_path, 100)
 
 
@@ -143,7 +149,7 @@ def _fake_finished(run_dir, record):
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "experiment.json").write_text(json.dumps(record))
     (run_dir / "summary.json").write_text(json.dumps({"frames": record["frames"]}))
-    (run_dir / "eval.csv").write_text(f"frames,version\n0,0\n{record['frames']},9\n")
+    write_eval_rows(run_dir, [0, record["frames"]])
     (run_dir / "checkpoint.pt").write_bytes(b"weights")
 
 
@@ -177,7 +183,7 @@ def test_runs_differing_in_seed_frames_curriculum_or_options_are_not_the_same_ru
     changed = [{**record, "seed": 1}, {**record, "frames": 60_000}, {**record, "curriculum": {**record["curriculum"], "ordering": "anti"}},
                {**record, "options": {**record["options"], "eval_episodes": 8}}]
     assert all(ex.equivalent_run(tmp_path, r, here) is None for r in changed)
-    (tmp_path / "trajectory" / "B-s0" / "eval.csv").write_text("frames,version\n0,0\n")  # not finished
+    write_eval_rows(tmp_path / "trajectory" / "B-s0", [0])  # not finished
     assert ex.equivalent_run(tmp_path, record, here) is None
 
 
