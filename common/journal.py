@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from common.checkpoint import DiskFaults, load_json, save_json
+from common.checkpoint import DiskFaults, load_json, remove_stale_temps, save_json
 from common.runlog import LineFile
 
 LOG_KEY = "log"
@@ -29,6 +29,7 @@ class Journal:
     def __init__(self, state_path: Path, log_path: Path, faults: DiskFaults):
         self.state_path = Path(state_path)
         self.faults = faults
+        remove_stale_temps(self.state_path)  # a kill mid-commit leaves one
         self.log = LineFile(log_path)  # a torn last line is cut here
         self._unlogged: list[str] = []  # committed lines not yet in the log
 

@@ -253,7 +253,7 @@ class _EvalProcess:
 
 def run(cfg: EvalConfig, stop: threading.Event) -> int:
     """Evaluate at every mark until stopped (or past max_frames); returns the evaluations made."""
-    from common.checkpoint import DiskFaults, write_atomic
+    from common.checkpoint import DiskFaults, remove_stale_temps, write_atomic
     from common.runlog import RunLog
 
     run_dir = Path(cfg.run_dir)
@@ -269,6 +269,7 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
     final = False
     pending_dir = run_dir / PENDING_DIR
     pending_dir.mkdir(parents=True, exist_ok=True)
+    remove_stale_temps(pending_dir / "*")  # left by a kill mid-save: this process is their only writer
 
     def take(key: str, payload: bytes, saved: bool = False) -> None:
         """Keep weights that reach the next mark (on disk too, until evaluated)."""

@@ -117,12 +117,14 @@ class LiveSet:
 
 def run(cfg: LearnerConfig, stop: threading.Event) -> int:
     """Train until `stop` is set or `max_frames` is reached; returns the final version."""
-    from common.checkpoint import DiskFaults
+    from common.checkpoint import DiskFaults, remove_stale_temps
     from common.training import CHECKPOINT_NAME, SNAPSHOT_DIR, Trainer
 
     run_dir = Path(cfg.run_dir)
     trainer = Trainer(cfg.model, cfg.a2c, seed=cfg.seed, device=cfg.device)
     ckpt = run_dir / CHECKPOINT_NAME
+    for path in (ckpt, run_dir / SNAPSHOT_DIR / "*"):
+        remove_stale_temps(path)  # left by a kill mid-save: this process is their only writer
     from common.runlog import RunLog, last_row
 
     if cfg.resume and ckpt.exists():

@@ -140,6 +140,8 @@ EVAL_FINISH_S = 600.0
 
 def run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_cfg=None, eval_cfg=None) -> int:
     """Run everything until the learner finishes or `stop` is set; returns an exit status."""
+    from common.checkpoint import remove_stale_temps, write_atomic
+
     folder = up.folder
     (folder / "logs").mkdir(parents=True, exist_ok=True)
     child_zenoh = ZenohOptions(mode="client", connect=(up.listen,))
@@ -164,11 +166,13 @@ def run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_cf
         wcfg = dataclasses.replace(worker_cfg, run=up.run, worker_id=f"w{i}", envs=up.envs_per_worker,
                                    subtask=up.subtask, seed=up.seed, zenoh=child_zenoh)
         children.append(Child(f"w{i}", "services.worker.main", lambda restart, c=wcfg: c))
-    (folder / "config.json").write_text(json.dumps({
+    for name in ("config.json", "summary.json"):
+        remove_stale_temps(folder / name)  # left by a kill of the last `tscl up` mid-write
+    write_atomic(folder / "config.json", json.dumps({
         "up": dataclasses.asdict(up), "learner": _plain(learner_cfg), "worker": _plain(worker_cfg),
         "teacher": _plain(teacher_cfg) if teacher_cfg is not None else None,
         "eval": _plain(eval_cfg) if up.eval_every else None,
-    }, indent=1, default=str))
+    }, indent=1, default=str).encode())
 
     ctx = multiprocessing.get_context("spawn")
     progress = Progress()
@@ -225,7 +229,7 @@ def run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_cf
             _stop_all(last)
         summary = progress.summary()
     summary["restarts"] = sum(c.restarts for c in children)
-    (folder / "summary.json").write_text(json.dumps(summary, indent=1))
+    write_atomic(folder / "summary.json", json.dumps(summary, indent=1).encode())
     print(f"run {up.run}: {summary['frames']:,} frames, version {summary['version']}, "
           f"{summary['episodes']:,} episodes, recent success {summary['success']:.0%}, "
           f"restarts {summary['restarts']}; run folder {folder}")

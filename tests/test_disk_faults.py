@@ -9,8 +9,11 @@ from __future__ import annotations
 import errno
 import json
 import logging
+import os
 import signal
 import subprocess
+import tempfile
+from pathlib import Path
 
 import pytest
 import torch
@@ -197,6 +200,34 @@ def test_journal_commits_nothing_on_a_full_disk_then_catches_up(disk, caplog):
     j.close()
     assert logged(log) == [1, 2] and disk.files() == {"state.json", "log.jsonl"}
     assert Journal(state, log, f).open(resume=True) == {"step": 2}
+
+
+def stale_temp(path) -> Path:
+    """What a SIGKILL in the middle of write_atomic(path) leaves: its temp file, named as write_atomic names it."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.write(fd, b"half")
+    os.close(fd)
+    return Path(tmp)
+
+
+def test_a_journal_removes_the_temp_file_of_a_commit_cut_by_a_kill_and_only_its_own(tmp_path, caplog):
+    """Found by the chaos soak (issue 12): temp files of interrupted saves stayed in the run folder for good."""
+    state = tmp_path / "state.json"
+    mine, other = stale_temp(state), stale_temp(tmp_path / "checkpoint.pt")
+    Journal(state, tmp_path / "log.jsonl", faults(caplog)).close()
+    assert not mine.exists() and other.exists(), "another writer's temp file may be in the middle of its rename"
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(120)
+def test_learner_removes_the_temp_files_of_saves_cut_by_a_kill(procs, endpoint, tmp_path):
+    (tmp_path / "snapshots").mkdir()
+    left = [stale_temp(tmp_path / "checkpoint.pt"), stale_temp(tmp_path / "snapshots" / "frames-000000001000.pt")]
+    procs.start("router", "--listen", endpoint, name="router")
+    learner = procs.start("learner", "--connect", endpoint, "--run", "t", "--run-dir", str(tmp_path), "--resume", name="learner")
+    wait_for(lambda: "learner up" in procs.log(learner) or learner.poll() is not None, 90, what="the learner to start")
+    assert learner.poll() is None, procs.log(learner)
+    assert not any(p.exists() for p in left)
 
 
 # --- services on a full disk, as processes ----------------------------------------------------
