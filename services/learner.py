@@ -250,8 +250,6 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
                     counts["skipped_nonfinite"] += 1
                     log.error("update skipped, weights unchanged: %s", exc)
                     continue
-                latest["payload"] = messages.encode(trainer.weights(cfg.mode))
-                weights_pub.put(latest["payload"])
                 now = time.monotonic()
                 row = {
                     "version": trainer.version, "frames": trainer.frames, "time": time.time(),
@@ -259,7 +257,11 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
                     "charts/policy_lag": lag, "charts/workers": len(batch), **counters(), **stats,
                 }
                 t_last, frames_last = now, trainer.frames
+                # The row first: a restart continues from the log's last version and frames, so weights
+                # published before their row and then lost to a kill would make both go back on the wire.
                 runlog.write(trainer.frames, row)
+                latest["payload"] = messages.encode(trainer.weights(cfg.mode))
+                weights_pub.put(latest["payload"])
                 publish_metrics({k: v for k, v in row.items() if "/" in k})
                 if trainer.updates % cfg.checkpoint_every == 0:
                     faults.attempt(ckpt, trainer.save, run_dir)
