@@ -97,10 +97,12 @@ def run(run_name: str, opts: ZenohOptions, stop: threading.Event, as_json: bool 
         token = session.liveliness().declare_token(topics.alive(run_name, "monitor", f"monitor-{os.getpid()}"))  # noqa: F841
         if as_json:
             stop.wait()
-            return
-        from rich.console import Console
-        from rich.live import Live
+        else:
+            from rich.console import Console
+            from rich.live import Live
 
-        with Live(view.render(run_name), console=Console(file=sys.stdout), refresh_per_second=2) as live:
-            while not stop.wait(0.5):
-                live.update(view.render(run_name))
+            with Live(view.render(run_name), console=Console(file=sys.stdout), refresh_per_second=2) as live:
+                while not stop.wait(0.5):
+                    live.update(view.render(run_name))
+    if rejections.total:  # the monitor publishes no metrics: its count is the last line of its log
+        log.warning("monitor stopped: %d payloads rejected", rejections.total)

@@ -144,7 +144,8 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
                     metrics_pub.put(messages.encode(messages.Metrics(
                         source=cfg.worker_id, version=max(policy.version, 0), frames=frames, time=time.time(),
                         values={"charts/fps": fps, "counts/rejected": rejections.total, "counts/episodes": episodes,
-                                "counts/dropped_inbox": weights_inbox.oversized + assign_inbox.oversized + assign_inbox.dropped})))
+                                "counts/dropped_inbox": weights_inbox.oversized + assign_inbox.oversized + assign_inbox.dropped,
+                                "counts/superseded_weights": weights_inbox.dropped})))
                     if seq % 200 < 2:
                         log.info("%d frames, %.0f frames/s, version %d, %d rejected", frames, fps, policy.version, rejections.total)
                 if learner["sync"] and not (learner["pipeline"] and seq == 1):
