@@ -229,6 +229,7 @@ def run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_cf
             _stop_all(last)
         summary = progress.summary()
     summary["restarts"] = sum(c.restarts for c in children)
+    summary["rejected"] = progress.rejections.total  # bad episodes or learner metrics seen by the display
     write_atomic(folder / "summary.json", json.dumps(summary, indent=1).encode())
     print(f"run {up.run}: {summary['frames']:,} frames, version {summary['version']}, "
           f"{summary['episodes']:,} episodes, recent success {summary['success']:.0%}, "

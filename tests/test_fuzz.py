@@ -16,6 +16,7 @@ import json
 import math
 import os
 import re
+import signal
 import threading
 from pathlib import Path
 
@@ -27,7 +28,7 @@ from hypothesis import strategies as st
 
 from common import messages, topics
 from common.transport import ZenohOptions, open_session, reliable_publisher
-from tests.conftest import wait_for
+from tests.conftest import connect_to_up, wait_for
 from tests.test_messages import make_rollout, make_trajectory
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(300 + int(os.environ.get("TSCL_FUZZ_EXAMPLES", "150")) // 10)]
@@ -355,3 +356,33 @@ def test_monitor_rejects_bad_decisions_episodes_and_metrics(procs, endpoint, tmp
     rejected = [int(x) for x in re.findall(r"monitor stopped: (\d+) payloads rejected", procs.log(monitor))]
     assert rejected == [n_bad], procs.log(monitor)[-2000:]
     sent.counts["monitor"] = {"rejected": rejected[0], "printed": printed()}
+
+
+def test_up_and_its_evaluator_reject_bad_weights_episodes_and_metrics(procs, endpoint, tmp_path, sent):
+    """The subscribers inside `tscl up`: its display (episodes, learner metrics) and the evaluator (weights)."""
+    run_dir = tmp_path / "run"
+    config = tmp_path / "small.toml"
+    config.write_text("[worker]\nmax_message_bytes = 2097152\n[eval]\nmax_message_bytes = 2097152\n")
+    up = procs.start("up", "--listen", endpoint, "--run", RUN, "--run-dir", str(run_dir), "--workers", "1",
+                     "--envs-per-worker", "2", "--frames", "100000000", "--eval-every", "100000000", "--eval-episodes", "1",
+                     "--no-progress", "--config", str(config), name="up")
+    valid = valid_samples()
+    with connect_to_up(endpoint, up, procs) as session:
+        evaluator_log = run_dir / "logs" / "evaluator.log"
+        wait_for(lambda: evaluator_log.exists() and "evaluator up" in evaluator_log.read_text() or up.poll() is not None,
+                 90, what="the evaluator")
+        n_weights = fuzz(session, topics.weights(RUN), valid["weights"], 2 * 2**20, EXAMPLES, sent, "weights -> evaluator")
+        n_up = fuzz(session, topics.episodes(RUN, "w0"), valid["episode"], 64 * 1024, EXAMPLES // 3, sent, "episodes -> up")
+        n_up += fuzz(session, topics.metrics(RUN, "learner"), valid["metrics"], 64 * 1024, EXAMPLES // 3, sent,
+                     "metrics/learner -> up")
+        assert up.poll() is None, procs.log(up)
+    up.send_signal(signal.SIGTERM)  # the parent only: it stops its children itself
+    assert up.wait(120) == 0, procs.log(up)
+    assert "exited with" not in procs.log(up), "a child died under the fuzz"
+    assert json.loads((run_dir / "summary.json").read_text())["rejected"] == n_up
+    # Only the newest weights are decoded, so the evaluator rejects at most what it was sent.
+    rejected = [int(x) for x in re.findall(r"evaluator stopped after \d+ evaluations \((\d+) rejected\)",
+                                            evaluator_log.read_text())]
+    assert len(rejected) == 1 and 0 < rejected[0] <= n_weights, evaluator_log.read_text()[-2000:]
+    sent.counts["up"] = {"rejected": n_up}
+    sent.counts["evaluator"] = {"rejected": rejected[0]}
