@@ -150,8 +150,8 @@ def first_after(times: list[float], t: float) -> float | None:
     return next((x for x in sorted(times) if x > t), None)
 
 
-def rejoin_seconds(run_dir: Path, kills: list[tuple[str, float]], workers: int) -> dict[str, list[float]]:
-    """Per kind, seconds from each kill to the killed service's work showing in the run folder again:
+def rejoin_seconds(run_dir: Path, kills: list[tuple[str, float]], workers: int) -> list[float]:
+    """Seconds from each kill to the killed service's work showing in the run folder again:
     learner: its next metrics row; teacher: its next decision (the rejoin decisions it makes at start);
     worker: the first update after its restart that trained on every worker's rollout; evaluator: its
     start-up line (it subscribes to the weights then); router / the whole tree: the next metrics row."""
@@ -159,7 +159,7 @@ def rejoin_seconds(run_dir: Path, kills: list[tuple[str, float]], workers: int) 
     row_times = [r["time"] for r in rows]
     full_rounds = [r["time"] for r in rows if r["charts/workers"] == workers]
     decision_times = [d["time"] for d in jsonl(run_dir / DECISIONS_NAME)] if (run_dir / DECISIONS_NAME).exists() else []
-    out: dict[str, list[float]] = {}
+    out = []
     for kind, t in kills:
         if kind == "teacher":
             back = first_after(decision_times, t)
@@ -171,17 +171,25 @@ def rejoin_seconds(run_dir: Path, kills: list[tuple[str, float]], workers: int) 
         else:
             back = first_after(row_times, t)
         assert back is not None, f"{kind} killed at {t} never rejoined"
-        out.setdefault(kind if not kind.startswith("w") else "worker", []).append(back - t)
+        out.append(back - t)
     return out
 
 
-def figures(name: str, kills: list[tuple[str, float]], rejoin: dict[str, list[float]], **extra) -> None:
-    """Print the campaign's figures, and add them to TSCL_SOAK_FIGURES if set."""
-    by_kind: dict[str, int] = {}
-    for kind, _ in kills:
-        by_kind[kind] = by_kind.get(kind, 0) + 1
-    fig = {"kills": by_kind, "rejoin_s": {k: {"n": len(v), "median": statistics.median(v), "max": max(v)}
-                                          for k, v in rejoin.items()}, **extra}
+def figures(name: str, kills: list[tuple[str, float]], rejoin: list[float], backoff: list[float] | None = None,
+            **extra) -> None:
+    """Print the campaign's figures, and add them to TSCL_SOAK_FIGURES if set. `backoff`: the supervisor's
+    wait before each restart, part of its rejoin time."""
+    by_kind: dict[str, list[int]] = {}
+    for i, (kind, _) in enumerate(kills):
+        by_kind.setdefault(kind if not kind[1:].isdigit() else "worker", []).append(i)
+
+    def stats(values: list[float]) -> dict[str, float]:
+        return {"median": round(statistics.median(values), 1), "max": round(max(values), 1)}
+
+    fig = {"kills": {k: len(v) for k, v in by_kind.items()},
+           "rejoin_s": {k: stats([rejoin[i] for i in v]) for k, v in by_kind.items()}, **extra}
+    if backoff is not None:
+        fig["rejoin_after_backoff_s"] = {k: stats([rejoin[i] - backoff[i] for i in v]) for k, v in by_kind.items()}
     print(f"soak {name}: {json.dumps(fig)}")
     if FIGURES:
         path = Path(FIGURES)
@@ -252,13 +260,15 @@ def test_up_survives_sigkills_of_every_child_and_of_the_whole_tree(procs, endpoi
     evals = logs["eval.jsonl"] if "eval.jsonl" in logs else []
     assert evals and [r["frames"] for r in evals] == sorted({r["frames"] for r in evals})
     assert evals[-1]["frames"] >= budget
-    restarts = {k: len(log_times(run_dir / "logs" / f"{k}.log", rf"{k if k[0] != 'w' else 'worker ' + k} up"))
-                for k in KINDS}
-    # Each child started once per tree, plus once per kill of it.
-    for kind in KINDS:
-        assert restarts[kind] == 2 + sum(k == kind for k, _ in kills), (kind, restarts)
-    figures("up", kills, rejoin_seconds(run_dir, kills, workers=2),
-            restarts={k: v - 2 for k, v in restarts.items()}, frames=rows[-1]["frames"], updates=len(rows))
+    # Every child that died was killed here (some while still starting), and each was restarted.
+    exits = re.findall(r"(\S+) exited with (-?\d+); restart \d+ in (\d+) s", procs.log(up) + procs.log(up2))
+    assert all(code == "-9" for _, code, _ in exits), exits
+    restarts = {kind: sum(k == kind for k, _, _ in exits) for kind in KINDS}
+    assert restarts == {kind: sum(k == kind for k, _ in kills) for kind in KINDS}, restarts
+    delays = {kind: [float(d) for k, _, d in exits if k == kind] for kind in KINDS}
+    backoff = [delays[kind].pop(0) if kind in delays else 0.0 for kind, _ in kills]
+    figures("up", kills, rejoin_seconds(run_dir, kills, workers=2), backoff,
+            restarts=restarts, frames=rows[-1]["frames"], updates=len(rows))
 
 
 ROUTER_RESTARTS = 2
