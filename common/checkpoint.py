@@ -49,17 +49,15 @@ def write_atomic(path: str | Path, data: bytes, sync: bool = True) -> None:
             Path(tmp).unlink(missing_ok=True)
 
 
-def remove_stale_temps(path: str | Path) -> int:
+def remove_stale_temps(path: str | Path) -> None:
     """Delete the temp files a kill in the middle of `write_atomic(path)` left; `dir/*` for every file of dir.
 
     Only the one process that writes `path` may call this, before its first save (another
-    process's temp file may be in the middle of its rename). Returns how many were removed.
+    process's temp file may be in the middle of its rename).
     """
     path = Path(path)
-    stale = list(path.parent.glob(f".{path.name}.*.tmp")) if path.parent.is_dir() else []
-    for tmp in stale:
+    for tmp in path.parent.glob(f".{path.name}.*.tmp") if path.parent.is_dir() else []:
         tmp.unlink(missing_ok=True)
-    return len(stale)
 
 
 class DiskFaults:
