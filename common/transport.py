@@ -22,6 +22,8 @@ log = logging.getLogger("tscl.transport")
 
 MODES = ("router", "peer", "client")
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+LOG_EVERY_S = 10.0
+"""Longest rate of the log lines about bad input, per kind: a flood of it must not flood the logs."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -96,13 +98,19 @@ class Inbox:
         self._cond = threading.Condition()
         self.dropped = 0
         self.oversized = 0
+        self._warned = -LOG_EVERY_S
 
     def __call__(self, sample: zenoh.Sample) -> None:
         payload = sample.payload
         if len(payload) > self.max_bytes:
             with self._cond:
                 self.oversized += 1
-            log.warning("dropped a %d-byte payload on %s: over the %d-byte limit", len(payload), sample.key_expr, self.max_bytes)
+                loud = time.monotonic() - self._warned >= LOG_EVERY_S
+                if loud:
+                    self._warned = time.monotonic()
+            if loud:
+                log.warning("dropped a %d-byte payload on %s: over the %d-byte limit (%d oversized so far)", len(payload),
+                            sample.key_expr, self.max_bytes, self.oversized)
             return
         item = (str(sample.key_expr), payload.to_bytes())
         with self._cond:
@@ -131,7 +139,7 @@ class Inbox:
 class Rejections:
     """Counts rejected wire input by kind and logs one line per kind at most every `every` seconds."""
 
-    def __init__(self, logger: logging.Logger, every: float = 10.0):
+    def __init__(self, logger: logging.Logger, every: float = LOG_EVERY_S):
         self.counts: collections.Counter[str] = collections.Counter()
         self._last: dict[str, float] = {}
         self._log = logger

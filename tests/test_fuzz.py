@@ -18,6 +18,7 @@ import os
 import re
 import signal
 import threading
+import time
 from pathlib import Path
 
 import msgpack
@@ -27,7 +28,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from common import messages, topics
-from common.transport import ZenohOptions, open_session, reliable_publisher
+from common.transport import LOG_EVERY_S, ZenohOptions, open_session, reliable_publisher
 from tests.conftest import connect_to_up, wait_for
 from tests.test_messages import make_rollout, make_trajectory
 
@@ -245,8 +246,17 @@ def query_weights(session) -> messages.Weights:
     raise AssertionError("no weights reply")
 
 
+def check_rate_limited(log: str, started: float) -> None:
+    """At most a line per LOG_EVERY_S for each kind of rejection (three at most per service: two message kinds and
+    oversized). Found by the 100K campaign: each oversized payload was logged, a line per hostile message."""
+    lines = [x for x in log.splitlines() if "rejected " in x or "over the" in x]
+    assert any("over the" in x for x in lines) and any("rejected " in x for x in lines)
+    assert len(lines) <= 3 * ((time.monotonic() - started) / LOG_EVERY_S + 1), "rejection logs must be rate-limited"
+
+
 def test_learner_and_teacher_reject_and_count_everything(procs, endpoint, tmp_path, sent):
     """No workers: the learner trains once on one valid rollout; after that its weights must stay exactly as they were."""
+    started = time.monotonic()
     procs.start("router", "--listen", endpoint, name="router")
     config = tmp_path / "small.toml"
     config.write_text("[learner]\nmax_message_bytes = 1048576\n")  # keeps the oversized payloads cheap
@@ -295,12 +305,12 @@ def test_learner_and_teacher_reject_and_count_everything(procs, endpoint, tmp_pa
         sent.counts["learner"] = {k: latest.count("learner", k) for k in counted}
         sent.counts["teacher"] = {k: latest.count("teacher", k) for k in (*counted[:2], "curriculum/decisions")}
     assert learner.poll() is None and teacher.poll() is None
-    log = procs.log(learner)
-    assert "rejected trajectory" in log
-    assert log.count("rejected trajectory") < 20, "rejection logs must be rate-limited"
+    for p in (learner, teacher):
+        check_rate_limited(procs.log(p), started)
 
 
 def test_worker_rejects_bad_weights_and_assignments_and_keeps_training(procs, endpoint, tmp_path, sent):
+    started = time.monotonic()
     procs.start("router", "--listen", endpoint, name="router")
     config = tmp_path / "small.toml"
     config.write_text("[worker]\nmax_message_bytes = 2097152\n")  # the real weights fit; oversized ones stay cheap
@@ -329,6 +339,7 @@ def test_worker_rejects_bad_weights_and_assignments_and_keeps_training(procs, en
         wait_for(lambda: latest.by_source["learner"].frames > frames_before + 2000, 60, what="training to go on")
         sent.counts["worker"] = {k: latest.count("w0", k) for k in counted}
     assert worker.poll() is None
+    check_rate_limited(procs.log(worker), started)
 
 
 def test_monitor_rejects_bad_decisions_episodes_and_metrics(procs, endpoint, tmp_path, sent):
