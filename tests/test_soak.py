@@ -114,6 +114,8 @@ def check_run_folder(run_dir: Path) -> dict[str, list[dict]]:
             assert len(rows) - 1 == len(out[p.stem + ".jsonl"]), f"{p.name} and its JSONL differ in rows"
     for p in (run_dir / "snapshots").glob("*.pt"):
         load_torch(p)
+    for p in (run_dir / "eval_pending").glob("*.msgpack"):  # weights kept for an evaluation not yet made
+        messages.decode(p.read_bytes(), messages.Weights)
     return out
 
 
