@@ -219,20 +219,23 @@ def test_up_survives_sigkills_of_every_child_and_of_the_whole_tree(procs, endpoi
     killed: set[int] = set()
     try:
         wire = Wire(session, "soak")
-        victims = list(KINDS) + [str(rng.choice(KINDS)) for _ in range(KILLS - len(KINDS))]
-        rng.shuffle(victims)
-        marks = np.sort(rng.uniform(0.05, 0.75, len(victims))) * budget
-        for victim, mark in zip(victims[:KILLS], marks):
+        for mark in np.sort(rng.uniform(0.05, 0.75, KILLS)) * budget:
             wait_for(lambda: wire.frames() >= mark or up.poll() is not None, 240, what=f"{mark:.0f} frames")
             assert up.poll() is None, procs.log(up)
-            pid = wait_for(lambda: (p := children(up.pid).get(victim)) not in (None, *killed) and p, 120,
-                           what=f"{victim} to be running")
+            # A child that is running (one killed before may still wait out its restart backoff), one never
+            # killed first: every kind is killed, and no kill waits for a restart while training goes on.
+            running = wait_for(lambda: {k: p for k, p in children(up.pid).items() if k in KINDS and p not in killed},
+                               120, what="a running child")
+            fresh = sorted(set(running) - {k for k, _ in kills})
+            victim = str(rng.choice(fresh or sorted(running)))
+            pid = running[victim]
             time.sleep(float(rng.uniform(0, 1.0)))  # anywhere in an update, a save or a commit
             os.kill(pid, signal.SIGKILL)
             kills.append((victim, time.time()))
             killed.add(pid)
             load_torch(run_dir / "checkpoint.pt")  # atomic files load at any moment
             json.loads((run_dir / STATE_NAME).read_text())
+        assert len({k for k, _ in kills}) == min(KILLS, len(KINDS)), kills
         wait_for(lambda: wire.frames() >= 0.8 * budget or up.poll() is not None, 240, what="80% of the budget")
         assert up.poll() is None, procs.log(up)
         procs.stop(up, signal.SIGKILL)  # the whole process group at once: parent, children, the evaluator's child
