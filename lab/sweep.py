@@ -185,9 +185,12 @@ def _plot(out: Path, rows: list[dict], order: list[str]) -> None:
     if not panels:
         return
     names = [n for n in order if any(r["setting"] == n for r in rows)]
+    from lab.plots import _frames_axis
+
     fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 0.35 * len(names) + 1.5), squeeze=False, sharey=True)
+    budget = max((f for r in rows for f in r["per_seed"] if f is not None), default=1)
+    axes[0][0].invert_yaxis()  # the first setting on top (once: the y axis is shared)
     for ax, (subtask, t) in zip(axes[0], panels):
-        budget = max((f for r in rows for f in r["per_seed"] if f is not None), default=1)
         for y, name in enumerate(names):
             r = next((r for r in rows if r["setting"] == name and r["subtask"] == subtask and r["threshold"] == t), None)
             if r is None:
@@ -199,7 +202,7 @@ def _plot(out: Path, rows: list[dict], order: list[str]) -> None:
         ax.set_title(f"{subtask}: frames to {t:.0%} held-out success", fontsize=9)
         ax.set_xlabel("learner frames (bar: median; red: not reached)", fontsize=8)
         ax.set_yticks(range(len(names)), names, fontsize=8)
-        ax.invert_yaxis()
+        _frames_axis(ax, int(budget * 1.1))
         ax.grid(axis="x", alpha=0.3)
     fig.tight_layout()
     fig.savefig(out / "sweep.png", dpi=110)
