@@ -37,9 +37,8 @@ class UpConfig:
     """Endpoint of the embedded router; workers on other hosts --connect here."""
     workers: int = 2
     """Worker processes to start."""
-    envs_per_worker: int = 32
-    """Environments per worker process. 32 rather than 16: inference on 32 observations costs little
-    more than on 16, so a frame costs a third less CPU at the same learning per frame (results/sweep)."""
+    envs_per_worker: int = 16
+    """Environments per worker process."""
     frames: int = 300_000
     """Frame budget: the learner stops after training on this many frames."""
     mode: Literal["sync", "pipelined", "async"] = "sync"

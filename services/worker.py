@@ -34,8 +34,8 @@ class WorkerConfig:
     """Run name: every key expression lives under tscl/<run>/."""
     worker_id: str = field(default_factory=_default_id)
     """This worker's id in key expressions (default: host-pid)."""
-    envs: int = 32
-    """Environments stepped in this process, batched for inference (as tscl up's default)."""
+    envs: int = 16
+    """Environments stepped in this process, batched for inference."""
     subtask: str = "M3S3"
     """Subtask run until the teacher assigns one."""
     seed: int = 0
