@@ -289,14 +289,14 @@ def bench_learn(
 
     table = Table(title=f"time to skill: held-out success (sampled, {episodes} episodes every {eval_every:,} frames), "
                         f"median of {seeds} seed(s); load average {load[0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the end")
-    for column in ("subtask", "success", "system", "reached", "frames", "seconds", "frames vs torch-ac",
-                   "seconds vs torch-ac", "frames/s", "CPU-s / 1K frames"):
+    for column in ("subtask", "success", "system", "reached", "frames", "seconds", "torch-ac / this, frames",
+                   "torch-ac / this, seconds", "frames/s", "CPU-s / 1K frames"):
         table.add_column(column, justify="left" if column in ("subtask", "system") else "right")
     peer = {(r["subtask"], r["threshold"]): r for r in rows if r["system"] == "torch-ac"}
 
     def ratio(r, key):
         p = peer.get((r["subtask"], r["threshold"]))
-        return f"{p[key] / r[key]:.2f}x fewer" if p and p[key] and r[key] and r["system"] != "torch-ac" else "-"
+        return f"{p[key] / r[key]:.2f}" if p and p[key] and r[key] and r["system"] != "torch-ac" else "-"
 
     for r in rows:
         table.add_row(r["subtask"], f"{r['threshold']:.0%}", r["system"], f"{r['reached']}/{r['seeds']}",
