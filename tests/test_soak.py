@@ -238,6 +238,10 @@ def test_up_survives_sigkills_of_every_child_and_of_the_whole_tree(procs, endpoi
         assert len({k for k, _ in kills}) == min(KILLS, len(KINDS)), kills
         wait_for(lambda: wire.frames() >= 0.8 * budget or up.poll() is not None, 240, what="80% of the budget")
         assert up.poll() is None, procs.log(up)
+        # The supervisor notices a death within 0.2 s; the last kill may be that recent, so let it log every one
+        # before the tree goes down (else the count of restarts below misses it).
+        wait_for(lambda: len(re.findall(r" exited with -?\d+; restart", procs.log(up))) >= len(kills), 60,
+                 what="the supervisor to see every kill")
         procs.stop(up, signal.SIGKILL)  # the whole process group at once: parent, children, the evaluator's child
         kills.append(("up", time.time()))
         before = {"frames": wire.frames(), "version": wire.metrics[-1][0], "step": wire.decisions[-1]["teacher_step"]}
