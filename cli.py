@@ -265,9 +265,10 @@ def bench_learn(
     out: Annotated[Optional[Path], typer.Option("--out", help="Also append every run as a JSON line to this file.")] = None,
 ) -> None:
     """Frames and seconds until held-out success passes each threshold: tscl up against torch-ac's A2C."""
+    import json
     import os
 
-    from lab.bench_learn import BenchLearnConfig, run as measure, run_to_json, summarise
+    from lab.bench_learn import BenchLearnConfig, reached_text, record, run as measure, summarise
 
     with _CliError():
         cfg = BenchLearnConfig(tasks=tuple(task or BenchLearnConfig.tasks), systems=tuple(system or BenchLearnConfig.systems),
@@ -276,14 +277,13 @@ def bench_learn(
     load = os.getloadavg()
 
     def log(r) -> None:
-        reached = ", ".join(f"{t}: {f'{v[0]:,} frames / {v[1]:.0f} s' if v else 'not reached'}" for t, v in r.reached.items())
-        typer.echo(f"{r.system} {r.subtask} seed {r.seed}: {reached}; {r.fps:,.0f} frames/s, "
+        typer.echo(f"{r.system} {r.subtask} seed {r.seed}: {reached_text(r.reached)}; {r.fps:,.0f} frames/s, "
                    f"{r.cpu_per_kframe:.2f} CPU-s per 1K frames", err=True)
         if out is not None:
             with open(out, "a") as f:
-                f.write(run_to_json(r) + "\n")
+                f.write(json.dumps(record(r)) + "\n")
 
-    rows = summarise(measure(cfg, log))
+    rows = summarise([record(r) for r in measure(cfg, log)])
     from rich.console import Console
     from rich.table import Table
 
@@ -644,13 +644,14 @@ def sweep(
 ) -> None:
     """Settings of tscl up compared by frames and seconds to held-out success (resumable: run it again to go on)."""
     from lab import sweep as sweep_lab
+    from lab.bench_learn import reached_text
 
     with _CliError():
         sweep_lab.load_sweep(file)
 
     def log(r) -> None:
-        reached = ", ".join(f"{t}: {f'{v[0]:,} frames / {v[1]:.0f} s' if v else 'not reached'}" for t, v in r["reached"].items())
-        typer.echo(f"{r['setting']} {r['subtask']} seed {r['seed']}: {reached}; {r['fps']:,.0f} frames/s", err=True)
+        typer.echo(f"{r['setting']} {r['subtask']} seed {r['seed']}: {reached_text(r['reached'])}; {r['fps']:,.0f} frames/s",
+                   err=True)
 
     with _CliError():
         sweep_lab.run(file, out, only=tuple(only or ()), seeds=tuple(seed or ()), log=log)

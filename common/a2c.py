@@ -15,6 +15,7 @@ import torch
 from torch import nn
 from torch.distributions import Categorical
 
+from common.model import as_tensor
 from common.rollout import Rollout
 
 
@@ -179,12 +180,12 @@ def _evaluate(model: nn.Module, rollout: Rollout, memory: torch.Tensor | None,
     T, B = rollout.num_steps, rollout.num_envs
     device = next(model.parameters()).device
     images, directions, tokens, last_images, last_directions, last_tokens = (
-        _tensor(a, device) for a in (rollout.images, rollout.directions, rollout.tokens, rollout.last_images,
+        as_tensor(a, device) for a in (rollout.images, rollout.directions, rollout.tokens, rollout.last_images,
                                      rollout.last_directions, rollout.last_tokens))
     if model.cfg.use_memory:
         # Step through time; memory restarts from zero where an episode ended (done after t-1).
         memory = model.initial_memory(B).to(device) if memory is None else memory.to(device)
-        keep = _tensor(~rollout.dones, device).float().unsqueeze(2)  # T x B x 1
+        keep = as_tensor(~rollout.dones, device).float().unsqueeze(2)  # T x B x 1
         logits, values = [], []
         for t in range(T):
             dist, value, memory = model(images[t], directions[t], tokens[t], memory)
@@ -204,11 +205,6 @@ def _evaluate(model: nn.Module, rollout: Rollout, memory: torch.Tensor | None,
     return Categorical(logits=logits, validate_args=False), values, last_value
 
 
-def _tensor(a: np.ndarray, device: torch.device) -> torch.Tensor:
-    """A rollout array as a tensor on the model's device (no copy on the CPU)."""
-    return torch.from_numpy(a).to(device, non_blocking=True)
-
-
 def update(model: nn.Module, optimizer: torch.optim.Optimizer, rollout: Rollout, cfg: A2CConfig,
            *, vtrace: bool = False, memory: torch.Tensor | None = None) -> dict[str, float]:
     """One A2C update on a rollout (concat_rollouts joins several) -> stats.
@@ -219,13 +215,13 @@ def update(model: nn.Module, optimizer: torch.optim.Optimizer, rollout: Rollout,
     """
     dist, values, last_value = _evaluate(model, rollout, memory)
     device = values.device
-    actions = _tensor(rollout.actions, device).long()
-    rewards = _tensor(rollout.rewards, device)
-    dones = _tensor(rollout.dones, device)
+    actions = as_tensor(rollout.actions, device).long()
+    rewards = as_tensor(rollout.rewards, device)
+    dones = as_tensor(rollout.dones, device)
     stats = {}
     with torch.no_grad():
         if vtrace:
-            behaviour_logp = _tensor(rollout.logp, device)
+            behaviour_logp = as_tensor(rollout.logp, device)
             target_logp = dist.log_prob(actions)
             returns, advantages = _vtrace(behaviour_logp, target_logp, rewards, values, dones,
                                           last_value, cfg.gamma, cfg.vtrace_rho_bar,

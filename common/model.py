@@ -202,6 +202,11 @@ def resolve_device(spec: str, where: str) -> torch.device:
     return device
 
 
+def as_tensor(a: np.ndarray, device: torch.device) -> torch.Tensor:
+    """A numpy batch as a tensor on `device` (shares the memory on the CPU, no copy)."""
+    return torch.from_numpy(a).to(device, non_blocking=True)
+
+
 def parameters_to_arrays(model: nn.Module) -> dict[str, np.ndarray]:
     """The state_dict as float32 numpy copies, in state_dict order (the wire format of weights)."""
     return {name: t.detach().cpu().numpy().astype(np.float32, copy=True)

@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from common import messages
-from common.model import ACModel, ModelConfig, load_arrays, resolve_device
+from common.model import ACModel, ModelConfig, as_tensor, load_arrays, resolve_device
 
 
 class Policy:
@@ -52,18 +52,15 @@ class Policy:
         first = {row: i for i, row in reversed(list(enumerate(rows)))}  # row -> an index holding it
         new = [i for row, i in first.items() if row not in self._missions]
         if new:
-            self._missions.update(zip([rows[i] for i in new], self.model.encode_text(self._tensor(tokens[new]))))
+            self._missions.update(zip([rows[i] for i in new], self.model.encode_text(as_tensor(tokens[new], self.device))))
         return torch.stack([self._missions[row] for row in rows])
 
     @torch.no_grad()
     def __call__(self, images: np.ndarray, directions: np.ndarray, tokens: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        dist, _, _ = self.model.forward_encoded(self._tensor(images), self._tensor(directions),
+        dist, _, _ = self.model.forward_encoded(as_tensor(images, self.device), as_tensor(directions, self.device),
                                                 self._encode_missions(tokens))
         if self.greedy:
             actions = dist.probs.argmax(dim=1)
         else:
             actions = torch.multinomial(dist.probs, 1, generator=self._gen).squeeze(1)
         return actions.cpu().numpy().astype(np.uint8), dist.log_prob(actions).cpu().numpy().astype(np.float32)
-
-    def _tensor(self, a: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(a).to(self.device)

@@ -265,23 +265,35 @@ def run(cfg: BenchLearnConfig, log=None) -> list[Run]:
             for system in cfg.systems]
 
 
-def summarise(runs: list[Run]) -> list[dict]:
-    """Per (task, threshold, system): median frames and seconds over seeds (None where a seed missed it)."""
+def summarise(records: list[dict], group: str = "system", order: list[str] | None = None) -> list[dict]:
+    """Per (task, threshold, `group` value, in `order` or as first seen): the seeds, how many reached
+    it, the median frames and seconds (None where a seed that missed it is the median), the frames
+    per seed, and the medians of the last evaluation's success, frames/s and CPU per 1K frames.
+    `records` are `Run.record()`s (bench learn's --out lines, sweep's runs.jsonl)."""
     rows = []
-    keys = sorted({(r.subtask, t) for r in runs for t in r.reached}, key=lambda k: (k[0], float(k[1])))
+    keys = sorted({(r["subtask"], t) for r in records for t in r["reached"]}, key=lambda k: (k[0], float(k[1])))
     for subtask, t in keys:
-        for system in dict.fromkeys(r.system for r in runs):
-            mine = [r for r in runs if r.system == system and r.subtask == subtask and t in r.reached]
-            hits = [r.reached[t] for r in mine]
+        for name in order or dict.fromkeys(r[group] for r in records):
+            mine = [r for r in records if r[group] == name and r["subtask"] == subtask and t in r["reached"]]
+            if not mine:
+                continue
+            hits = [r["reached"][t] for r in mine]
             rows.append({
-                "subtask": subtask, "threshold": float(t), "system": system, "seeds": len(mine),
+                group: name, "subtask": subtask, "threshold": float(t), "seeds": len(mine),
                 "reached": sum(h is not None for h in hits),
                 "frames": _median([h[0] if h else None for h in hits]),
                 "seconds": _median([h[1] if h else None for h in hits]),
-                "fps": statistics.median(r.fps for r in mine),
-                "cpu_per_kframe": statistics.median(r.cpu_per_kframe for r in mine),
+                "per_seed": [h[0] if h else None for h in hits],
+                "last_success": statistics.median(r["evals"][-1][2] if r["evals"] else 0.0 for r in mine),
+                "fps": statistics.median(r["fps"] for r in mine),
+                "cpu_per_kframe": statistics.median(r["cpu_per_kframe"] for r in mine),
             })
     return rows
+
+
+def reached_text(reached: dict) -> str:
+    """'0.5: 400,000 frames / 89 s, 0.8: not reached' for a run's log line."""
+    return ", ".join(f"{t}: {f'{v[0]:,} frames / {v[1]:.0f} s' if v else 'not reached'}" for t, v in reached.items())
 
 
 def _median(values: list) -> float | None:
@@ -291,5 +303,6 @@ def _median(values: list) -> float | None:
     return None if None in mid else (mid[0] + mid[1]) / 2
 
 
-def run_to_json(r: Run) -> str:
-    return json.dumps({**asdict(r), "fps": r.fps, "cpu_per_kframe": r.cpu_per_kframe})
+def record(r: Run) -> dict:
+    """A run as plain values (a JSON line of --out and of a sweep's runs.jsonl)."""
+    return {**asdict(r), "fps": r.fps, "cpu_per_kframe": r.cpu_per_kframe}

@@ -23,12 +23,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-import statistics
 import tomllib
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
-from lab.bench_learn import BenchLearnConfig, measure, parse_task, run_to_json
+from lab.bench_learn import BenchLearnConfig, measure, parse_task, record, summarise
 
 RUNS_NAME = "runs.jsonl"
 
@@ -105,7 +104,7 @@ def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds:
                 config.write_text(dump_toml(s.tables))
                 r = measure(replace(bench, config=str(config)), "up", task, seed)
                 record = {"setting": s.name, "sha": s.sha, "changes": changes[s.name], "commit": _commit(),
-                          **json.loads(run_to_json(r))}
+                          **record(r)}
                 with open(out / RUNS_NAME, "a") as f:
                     f.write(json.dumps(record) + "\n")
                 if log is not None:
@@ -127,26 +126,9 @@ def _commit() -> str | None:
 
 
 def summary(records: list[dict], order: list[str]) -> list[dict]:
-    """Per (setting, subtask, threshold): seeds, how many reached it, median frames and seconds."""
-    from lab.bench_learn import _median
-
-    rows = []
-    keys = sorted({(r["subtask"], t) for r in records for t in r["reached"]}, key=lambda k: (k[0], float(k[1])))
-    for subtask, t in keys:
-        for name in order:
-            mine = [r for r in records if r["setting"] == name and r["subtask"] == subtask and t in r["reached"]]
-            if not mine:
-                continue
-            hits = [r["reached"][t] for r in mine]
-            rows.append({"setting": name, "changes": mine[-1]["changes"], "subtask": subtask, "threshold": float(t),
-                         "seeds": len(mine), "reached": sum(h is not None for h in hits),
-                         "frames": _median([h[0] if h else None for h in hits]),
-                         "seconds": _median([h[1] if h else None for h in hits]),
-                         "per_seed": [h[0] if h else None for h in hits],
-                         "last_success": statistics.median(r["evals"][-1][2] if r["evals"] else 0.0 for r in mine),
-                         "fps": statistics.median(r["fps"] for r in mine),
-                         "cpu_per_kframe": statistics.median(r["cpu_per_kframe"] for r in mine)})
-    return rows
+    """bench learn's summary per setting (in `order`), with each setting's change from the base."""
+    changes = {r["setting"]: r["changes"] for r in records}
+    return [{**row, "changes": changes[row["setting"]]} for row in summarise(records, "setting", order)]
 
 
 def _changes_text(changes: dict) -> str:

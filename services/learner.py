@@ -16,6 +16,7 @@ import collections
 import logging
 import threading
 import time
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -34,7 +35,8 @@ METRIC_COLUMNS = (
 )
 
 
-MODES = ("sync", "pipelined", "async")
+Mode = Literal["sync", "pipelined", "async"]
+MODES: tuple[str, ...] = typing.get_args(Mode)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -43,7 +45,7 @@ class LearnerConfig:
     """Run name: every key expression lives under tscl/<run>/."""
     run_dir: str = "runs/default"
     """Folder for the checkpoint and metrics files."""
-    mode: Literal["sync", "pipelined", "async"] = "sync"
+    mode: Mode = "sync"
     """sync: true A2C rounds; pipelined: rounds of rollouts one version old (workers collect the next
     rollout while the learner updates), V-trace correction; async: no waiting, V-trace correction."""
     max_frames: int = 0

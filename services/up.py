@@ -19,10 +19,11 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Literal
+from typing import Any, Callable
 
 from common import messages, topics
 from common.transport import DEFAULT_ENDPOINT, Rejections, ZenohOptions, decode_or_count, open_session
+from services.learner import Mode
 
 log = logging.getLogger("tscl.up")
 
@@ -41,7 +42,7 @@ class UpConfig:
     """Environments per worker process."""
     frames: int = 300_000
     """Frame budget: the learner stops after training on this many frames."""
-    mode: Literal["sync", "pipelined", "async"] = "sync"
+    mode: Mode = "sync"
     """sync (true A2C), pipelined (rounds one version behind, V-trace) or async (V-trace)."""
     subtask: str = "M1S1"
     """Subtask the workers run when no teacher assigns one."""

@@ -78,7 +78,7 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
     rejections = Rejections(log)
     weights_inbox = Inbox(1, cfg.max_message_bytes)  # only the newest weights matter
     assign_inbox = Inbox(4096, 64 * 1024)
-    learner = {"sync": True, "pipeline": False, "frames_per_env": 5}  # how the learner trains, from its weights
+    adopted: list[messages.Weights] = []  # the last weights taken: they also say how the learner trains
 
     def check_weights(w: messages.Weights) -> None:
         # The learner's versions never go backwards (it resumes from its high-water mark), so an
@@ -86,7 +86,7 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
         if w.version < policy.version:
             raise ValueError(f"weights version {w.version} is older than the current {policy.version}")
         policy.load(w)  # validates names and shapes against our model too
-        learner.update(sync=w.sync, pipeline=w.pipeline, frames_per_env=w.frames_per_env)
+        adopted[:] = [w]
 
     def check_assignment(a: messages.Assignment) -> None:
         grid.get(a.subtask)
@@ -128,7 +128,8 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
                     if a is not None:
                         slots.assign(a.env, a.subtask)
                 subtasks = list(slots.subtask)
-                rollout, ended = collect(slots, policy, learner["frames_per_env"])
+                learner = adopted[0]  # present: the loop starts once weights have come
+                rollout, ended = collect(slots, policy, learner.frames_per_env)
                 traj_pub.put(messages.encode(messages.Trajectory.from_rollout(
                     rollout, worker=cfg.worker_id, seq=seq, policy_version=policy.version, subtasks=subtasks)))
                 for e in ended:
@@ -148,7 +149,7 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
                                 "counts/superseded_weights": weights_inbox.dropped})))
                     if seq % 200 < 2:
                         log.info("%d frames, %.0f frames/s, version %d, %d rejected", frames, fps, policy.version, rejections.total)
-                if learner["sync"] and not (learner["pipeline"] and seq == 1):
+                if learner.sync and not (learner.pipeline and seq == 1):
                     take_weights(cfg.sync_wait_s)
         finally:
             token.undeclare()
