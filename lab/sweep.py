@@ -103,12 +103,11 @@ def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds:
                 config = out / "configs" / f"{s.name}.toml"
                 config.write_text(dump_toml(s.tables))
                 r = measure(replace(bench, config=str(config)), "up", task, seed)
-                record = {"setting": s.name, "sha": s.sha, "changes": changes[s.name], "commit": _commit(),
-                          **record(r)}
+                row = {"setting": s.name, "sha": s.sha, "changes": changes[s.name], "commit": _commit(), **record(r)}
                 with open(out / RUNS_NAME, "a") as f:
-                    f.write(json.dumps(record) + "\n")
+                    f.write(json.dumps(row) + "\n")
                 if log is not None:
-                    log(record)
+                    log(row)
                 write_results(out, [x.name for x in settings])
     write_results(out, [x.name for x in settings])
     return done_runs(out)
