@@ -550,20 +550,23 @@ def monitor(
 @app.command()
 def evaluate(
     checkpoint: Annotated[Path, typer.Argument(help="A checkpoint.pt written by the learner.")],
-    subtask: Annotated[str, typer.Option("--subtask", help="Subtask id to evaluate on.")] = "M3S3",
-    episodes: Annotated[int, typer.Option("--episodes", min=1, max=100_000, help="Episodes (seeds from the evaluation range).")] = 200,
+    subtask: Annotated[Optional[list[str]], typer.Option("--subtask", help="Subtask id to evaluate on (repeatable; all: every subtask).")] = None,
+    episodes: Annotated[int, typer.Option("--episodes", min=1, max=100_000, help="Episodes per subtask and policy (seeds from the evaluation range).")] = 200,
     policy: Annotated[str, typer.Option("--policy", help="greedy, sample or both.")] = "both",
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+    out: Annotated[Optional[Path], typer.Option("--out", help="Also write the JSON report to this file (atomically).")] = None,
     device: Annotated[str, typer.Option("--device", help="torch device for inference: cpu, cuda, ...")] = "cpu",
     config: ConfigOpt = None,
 ):
-    """Success rate and mean return of a checkpoint on held-out layouts."""
+    """Success rate, mean return and length of a checkpoint on held-out layouts, per subtask and policy."""
     import json
 
     with _CliError():
         from common.subtasks import DEFAULT_GRID
 
-        DEFAULT_GRID.get(subtask)
+        subtasks = list(DEFAULT_GRID.ids) if subtask == ["all"] else (subtask or [DEFAULT_GRID.target])
+        for s in subtasks:
+            DEFAULT_GRID.get(s)
         if policy not in ("greedy", "sample", "both"):
             raise ValueError(f"--policy must be greedy, sample or both, got {policy!r}")
         if not checkpoint.is_file():
@@ -580,25 +583,30 @@ def evaluate(
 
     torch.set_num_threads(1)
     model, version, frames = load_model(checkpoint, model_cfg)
-    results = {}
+    results: dict[str, dict] = {}
     for mode in ("greedy", "sample") if policy == "both" else (policy,):
-        pol = Policy(model_cfg, greedy=mode == "greedy", device=device)
-        pol.model = model
-        results[mode] = run_eval(pol, subtask, episodes)
-    report = {"checkpoint": str(checkpoint), "version": version, "frames": frames, "subtask": subtask, "results": results}
+        for s in subtasks:
+            pol = Policy(model_cfg, greedy=mode == "greedy", device=device)  # fresh: the same draws on every subtask
+            pol.model = model
+            results.setdefault(s, {})[mode] = run_eval(pol, s, episodes)
+    report = {"checkpoint": str(checkpoint), "version": version, "frames": frames, "results": results}
+    if out is not None:
+        from common.checkpoint import save_json
+
+        save_json(out, report)
     if json_out:
         typer.echo(json.dumps(report))
         return
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"{checkpoint} (version {version}, {frames:,} frames) on {subtask}")
-    for col in ("policy", "episodes", "success rate", "mean return", "mean length"):
+    table = Table(title=f"{checkpoint} (version {version}, {frames:,} frames)")
+    for col in ("subtask", "policy", "episodes", "success rate", "mean return", "mean length"):
         table.add_column(col, justify="right")
-    for mode, r in results.items():
-        table.add_row(mode, str(r["episodes"]), f"{r['success_rate']:.1%}", f"{r['mean_return']:.3f}", f"{r['mean_length']:.1f}")
+    for s, by_mode in results.items():
+        for mode, r in by_mode.items():
+            table.add_row(s, mode, str(r["episodes"]), f"{r['success_rate']:.1%}", f"{r['mean_return']:.3f}", f"{r['mean_length']:.1f}")
     Console().print(table)
-
 
 
 # ---------------------------------------------------------------------------------------
@@ -619,6 +627,7 @@ def experiment(
     envs_per_worker: Annotated[Optional[int], typer.Option("--envs-per-worker", help="Environments per worker.")] = None,
     mode: ModeOpt = None,
     eval_episodes: Annotated[Optional[int], typer.Option("--eval-episodes", help="Episodes per evaluation and policy.")] = None,
+    final_episodes: Annotated[int, typer.Option("--final-episodes", help="Episodes per subtask and policy on each run's final checkpoint (0: none).")] = 500,
     plot: Annotated[bool, typer.Option("--plot/--no-plot", help="Plot the suite when every run is done.")] = True,
     reuse: Annotated[bool, typer.Option("--reuse/--no-reuse", help="Copy a finished identical run of another suite in OUT (the baseline, manual B) instead of training it again.")] = True,
     config: ConfigOpt = None,
@@ -630,7 +639,7 @@ def experiment(
         cfg = experiment_service.ExperimentConfig(
             suite=suite, out=str(out), scale=scale, seeds=seeds, first_seed=first_seed, jobs=jobs, only=tuple(only or ()),
             workers=workers, envs_per_worker=envs_per_worker, mode=mode, eval_episodes=eval_episodes,
-            config=_str(config), plot=plot, reuse=reuse)
+            final_episodes=final_episodes, config=_str(config), plot=plot, reuse=reuse)
     with _CliError():
         raise typer.Exit(experiment_service.main(cfg))
 

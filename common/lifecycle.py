@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import signal
 import sys
 import threading
@@ -33,3 +34,24 @@ def setup_process(name: str, threads: int = 1, level: int = logging.INFO) -> thr
         signal.signal(signal.SIGINT, on_signal)
     return stop
 
+
+
+def lower_priority(pid: int = 0, *, idle: bool = True, nice: int = 10) -> str:
+    """SCHED_IDLE for process `pid` (0: this one) where possible, else `nice` more; returns what was done.
+
+    For work that should only use CPU that training leaves idle (evaluations): a nice value
+    alone still takes a share of a core from a worker, and sync rounds wait for the slowest.
+    """
+    if idle and hasattr(os, "SCHED_IDLE"):
+        try:
+            os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))
+            return "SCHED_IDLE"
+        except OSError:
+            pass
+    if nice:
+        try:
+            os.setpriority(os.PRIO_PROCESS, pid, min(19, os.getpriority(os.PRIO_PROCESS, pid) + nice))
+            return f"nice +{nice}"
+        except OSError:
+            pass
+    return "normal priority"

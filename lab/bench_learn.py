@@ -125,8 +125,9 @@ def _snapshot_evaluator() -> None:
     exits when the training is done (a marker file) and nothing is left, or its parent is gone.
     """
     folder, subtask, episodes = Path(sys.argv[1]), sys.argv[2], int(sys.argv[3])
-    if hasattr(os, "SCHED_IDLE"):
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    from common.lifecycle import lower_priority
+
+    lower_priority(0)
     import torch
 
     torch.set_num_threads(1)

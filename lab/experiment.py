@@ -23,7 +23,11 @@ run evaluates the target task on held-out seeds every BUDGET / 20 frames.
 Runs are `tscl up` child processes, `--jobs` at a time, each with its own router port on
 127.0.0.1 and its own folder `<out>/<suite>/<condition>-s<seed>/`. A finished run (its
 summary.json shows the budget reached) is skipped; an interrupted one continues from its
-checkpoint with `tscl up --resume`. A run that a suite in the same `out` already finished with
+checkpoint with `tscl up --resume`. Once a run has trained its budget, its final checkpoint is
+evaluated on `final_episodes` held-out episodes of every subtask, greedy and sampled
+(`final_eval.json`: the target on many more episodes than the curve's points, and what the
+curriculum learnt on the way), in a child process under SCHED_IDLE while the next run trains.
+A run that a suite in the same `out` already finished with
 the same curriculum, seed, budget and options (the baseline is in all four suites, manual B at
 the default pacing too) is copied from there, not trained again. When every run is done the
 suite is plotted.
@@ -60,6 +64,8 @@ TEACHER_FRAMES = 4 * PACING
 EVAL_POINTS = 20
 """Evaluations per run after the one at frame 0: every budget / EVAL_POINTS frames."""
 TEACHERS = ("online", "window", "sampling", "uniform")
+FINAL_NAME = "final_eval.json"
+"""`tscl evaluate --subtask all` of a finished run's final checkpoint."""
 SUMMARY = "summary.json"
 SPEC_NAME = "experiment.json"
 SUITE_NAME = "suite.json"
@@ -185,6 +191,8 @@ class ExperimentConfig:
     """sync, pipelined or async (default: tscl up's)."""
     eval_episodes: int | None = None
     """Episodes per evaluation and policy (default: tscl up's)."""
+    final_episodes: int = 500
+    """Episodes per subtask and policy on each run's final checkpoint (0: none)."""
     config: str | None = None
     """TOML file passed to every run (model, a2c, learner settings...)."""
     plot: bool = True
@@ -201,6 +209,8 @@ class ExperimentConfig:
             raise ValueError(f"--jobs must be >= 1, got {self.jobs}")
         if self.first_seed < 0:
             raise ValueError(f"--first-seed must be >= 0, got {self.first_seed}")
+        if not 0 <= self.final_episodes <= 10_000:
+            raise ValueError(f"--final-episodes must be in [0, 10000], got {self.final_episodes}")
         if self.config is not None and not Path(self.config).is_file():
             raise FileNotFoundError(f"--config: no such file {self.config}")
         plan(self.suite, scale=self.scale, seeds=self.seeds, first_seed=self.first_seed, only=self.only)
@@ -232,6 +242,24 @@ def finished(run_dir: Path, budget: int) -> bool:
     except (OSError, ValueError, AttributeError):
         return False
     return (frames >= budget or _frames_so_far(run_dir) >= budget) and (last_evaluated(run_dir) or 0) >= budget
+
+
+def final_evaluated(run_dir: Path, episodes: int) -> bool:
+    """final_eval.json holds every subtask and policy on `episodes` episodes (or none are wanted)."""
+    if episodes == 0:
+        return True
+    try:
+        results = json.loads((run_dir / FINAL_NAME).read_text())["results"]
+        return all(r["episodes"] == episodes for by_policy in results.values() for r in by_policy.values())
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return False
+
+
+def final_args(run_dir: Path, cfg: ExperimentConfig) -> list[str]:
+    """The `tscl evaluate` command line of a run's final checkpoint."""
+    args = ["evaluate", str(run_dir / "checkpoint.pt"), "--subtask", "all", "--episodes", str(cfg.final_episodes),
+            "--out", str(run_dir / FINAL_NAME)]
+    return args + (["--config", cfg.config] if cfg.config else [])
 
 
 def up_args(spec: RunSpec, cfg: ExperimentConfig, run_dir: Path, port: int, resume: bool) -> list[str]:
@@ -283,10 +311,10 @@ NOT_COPIED = ("checkpoint.pt*", "tb", SPEC_NAME)
 """Not copied with a run's results (with the evaluator's pending weights): big or rewritten."""
 
 
-def equivalent_run(out: Path, record: dict, exclude: Path) -> Path | None:
-    """A finished run of another suite under `out` that is the same run as `record` (manual B,
-    regular, at the default pacing is in the trajectory, pacing, ordering and teacher suites,
-    and the baseline in all four), or None."""
+def equivalent_run(out: Path, record: dict, exclude: Path, final_episodes: int) -> Path | None:
+    """A finished and finally evaluated run of another suite under `out` that is the same run as
+    `record` (manual B, regular, at the default pacing is in the trajectory, pacing, ordering and
+    teacher suites, and the baseline in all four), or None."""
     for path in sorted(out.glob(f"*/*/{SPEC_NAME}")):
         if path.parent.resolve() == exclude.resolve():
             continue
@@ -295,7 +323,7 @@ def equivalent_run(out: Path, record: dict, exclude: Path) -> Path | None:
         except (OSError, ValueError):
             continue
         if (isinstance(other, dict) and all(other.get(k) == record[k] for k in SAME_RUN_KEYS)
-                and finished(path.parent, record["frames"])):
+                and finished(path.parent, record["frames"]) and final_evaluated(path.parent, final_episodes)):
             return path.parent
     return None
 
@@ -338,8 +366,18 @@ def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> dict[str, dic
     return records
 
 
+def _start(args: list[str], log_path: Path) -> subprocess.Popen:
+    with open(log_path, "a") as out:
+        return subprocess.Popen([sys.executable, "-m", "cli", *args], stdout=out, stderr=subprocess.STDOUT,
+                                env=dict(os.environ, PYTHONUNBUFFERED="1"))
+
+
 def run(cfg: ExperimentConfig, stop: threading.Event) -> int:
-    """Run (or resume) every run of the suite, `jobs` at a time; 0 when all are done, 1 otherwise."""
+    """Run (or resume) every run of the suite, `jobs` at a time, and evaluate each final checkpoint;
+    0 when all are done, 1 otherwise."""
+    from common.checkpoint import remove_stale_temps
+    from common.lifecycle import lower_priority
+
     specs = plan(cfg.suite, scale=cfg.scale, seeds=cfg.seeds, first_seed=cfg.first_seed, only=cfg.only)
     records = write_manifest(cfg, specs)
     todo = [s for s in specs if not finished(cfg.suite_dir / s.id, s.frames)]
@@ -348,26 +386,30 @@ def run(cfg: ExperimentConfig, stop: threading.Event) -> int:
             run_dir = cfg.suite_dir / spec.id
             if (run_dir / "checkpoint.pt").exists():
                 continue  # started here: resume it
-            source = equivalent_run(Path(cfg.out), records[spec.id], run_dir)
+            source = equivalent_run(Path(cfg.out), records[spec.id], run_dir, cfg.final_episodes)
             if source is not None:
                 copy_run(source, run_dir, records[spec.id])
                 todo.remove(spec)
                 log.info("%s is the same run as %s: copied its results", spec.id, source)
-    log.info("suite %s: %d runs of %s frames, %d already done; %d at a time; folder %s", cfg.suite, len(specs),
-             f"{specs[0].frames:,}", len(specs) - len(todo), cfg.jobs, cfg.suite_dir)
-    active: dict[str, tuple[subprocess.Popen, RunSpec, float]] = {}
+    finals = [s.id for s in specs if s not in todo and not final_evaluated(cfg.suite_dir / s.id, cfg.final_episodes)]
     failed: list[str] = []
+    for rid in list(finals):
+        if not (cfg.suite_dir / rid / "checkpoint.pt").exists():
+            finals.remove(rid)
+            failed.append(rid)
+            log.error("%s: trained, but no checkpoint.pt is left to evaluate on %d episodes", rid, cfg.final_episodes)
+    log.info("suite %s: %d runs of %s frames, %d already done, %d final evaluations to do; %d at a time; folder %s",
+             cfg.suite, len(specs), f"{specs[0].frames:,}", len(specs) - len(todo), len(finals), cfg.jobs, cfg.suite_dir)
+    active: dict[str, tuple[subprocess.Popen, RunSpec, float]] = {}
+    evaluating: tuple[str, subprocess.Popen, float] | None = None
     last_status = time.monotonic()
     try:
-        while (todo or active) and not stop.is_set():
+        while (todo or active or finals or evaluating) and not stop.is_set():
             while todo and len(active) < cfg.jobs:
                 spec = todo.pop(0)
                 run_dir = cfg.suite_dir / spec.id
                 resume = (run_dir / "checkpoint.pt").exists()
-                args = up_args(spec, cfg, run_dir, _free_port(), resume)
-                with open(run_dir / "up.log", "a") as out:
-                    proc = subprocess.Popen([sys.executable, "-m", "cli", *args], stdout=out, stderr=subprocess.STDOUT,
-                                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+                proc = _start(up_args(spec, cfg, run_dir, _free_port(), resume), run_dir / "up.log")
                 active[spec.id] = (proc, spec, time.monotonic())
                 log.info("started %s%s (pid %d)", spec.id, " (resuming)" if resume else "", proc.pid)
             for rid, (proc, spec, t0) in list(active.items()):
@@ -376,26 +418,49 @@ def run(cfg: ExperimentConfig, stop: threading.Event) -> int:
                 del active[rid]
                 if finished(cfg.suite_dir / rid, spec.frames):
                     log.info("finished %s in %.0f s", rid, time.monotonic() - t0)
+                    if not final_evaluated(cfg.suite_dir / rid, cfg.final_episodes):
+                        finals.append(rid)
                 else:
                     failed.append(rid)
                     log.error("%s exited with %s before its budget; see %s", rid, proc.returncode, cfg.suite_dir / rid / "up.log")
+            if evaluating is not None and evaluating[1].poll() is not None:
+                rid, proc, t0 = evaluating
+                evaluating = None
+                if final_evaluated(cfg.suite_dir / rid, cfg.final_episodes):
+                    log.info("final evaluation of %s done in %.0f s", rid, time.monotonic() - t0)
+                else:
+                    failed.append(rid)
+                    log.error("final evaluation of %s exited with %s; see %s", rid, proc.returncode,
+                              cfg.suite_dir / rid / "final_eval.log")
+            if evaluating is None and finals:
+                rid = finals.pop(0)
+                remove_stale_temps(cfg.suite_dir / rid / FINAL_NAME)
+                proc = _start(final_args(cfg.suite_dir / rid, cfg), cfg.suite_dir / rid / "final_eval.log")
+                # Only on CPU that training leaves idle; at full speed once nothing else runs.
+                priority = lower_priority(proc.pid)
+                evaluating = (rid, proc, time.monotonic())
+                log.info("evaluating %s's final checkpoint on %d episodes per subtask and policy (pid %d, %s)",
+                         rid, cfg.final_episodes, proc.pid, priority)
             if active and time.monotonic() - last_status >= cfg.status_every_s:
                 last_status = time.monotonic()
                 log.info("%d to start, running: %s", len(todo), ", ".join(
                     f"{rid} {_frames_so_far(cfg.suite_dir / rid):,}/{spec.frames:,}" for rid, (_, spec, _) in active.items()))
             stop.wait(0.5)
     finally:
-        for rid, (proc, _, _) in active.items():
+        procs = {rid: proc for rid, (proc, _, _) in active.items()}
+        if evaluating is not None:
+            procs[f"final evaluation of {evaluating[0]}"] = evaluating[1]
+        for proc in procs.values():
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)  # tscl up stops its children and checkpoints
-        for rid, (proc, _, _) in active.items():
+        for rid, proc in procs.items():
             try:
                 proc.wait(60)
             except subprocess.TimeoutExpired:
                 log.warning("%s (pid %d) did not stop in 60 s: killing it", rid, proc.pid)
                 proc.kill()
                 proc.wait(5)
-    if stop.is_set() or todo:
+    if stop.is_set() or todo or finals:
         log.info("suite %s interrupted: run the same command again to resume", cfg.suite)
         return 1
     if failed:

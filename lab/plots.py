@@ -11,8 +11,10 @@ experiment.json and teacher_decisions.jsonl) and writes, next to suite.json:
   condition, its mean success curve coloured by the subtask being trained, the baseline in grey.
 - `<suite>_teacher.png` (suites with teachers): per teacher, the share of decisions that chose
   each subtask in each frame bin, pooled over seeds.
-- `<suite>_results.md`: final success, AUC, frames to 25% and 50% success with 95% intervals,
-  and the differences from the baseline with Welch's t-test and Holm's correction (lab.stats).
+- `<suite>_results.md`: final success, AUC, frames to 25% and 50% success and the final
+  checkpoint's success (final_eval.json, many more episodes) with 95% intervals, the
+  differences from the baseline (Welch's t-test, paired by seed, Holm's correction; lab.stats),
+  and the final checkpoint's success on every subtask (what each curriculum learnt on the way).
 
 The statistics are those of `lab.stats`; this module reads files and draws.
 """
@@ -62,14 +64,32 @@ def read_decisions(run_dir: Path) -> list[dict]:
     return out
 
 
+def read_final(run_dir: Path) -> dict | None:
+    """final_eval.json's results ({subtask: {greedy|sample: {success_rate, ...}}}), None if absent or unreadable."""
+    try:
+        results = json.loads((Path(run_dir) / "final_eval.json").read_text())["results"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return results if isinstance(results, dict) else None
+
+
 def load_suite(suite_dir: Path) -> dict:
-    """The manifest with, per run, its eval arrays (None before any) and its decisions."""
+    """The manifest with, per run, its eval arrays (None before any), its decisions and its final evaluation."""
     suite_dir = Path(suite_dir)
     suite = json.loads((suite_dir / "suite.json").read_text())
     for r in suite["runs"]:
         r["eval"] = read_eval(suite_dir / r["id"])
         r["decisions"] = read_decisions(suite_dir / r["id"])
+        r["final_eval"] = read_final(suite_dir / r["id"])
     return suite
+
+
+def final_success(run: dict, subtask: str, policy: str) -> float:
+    """A run's final-checkpoint success on `subtask` with `policy` (sampled or greedy), NaN if not evaluated."""
+    try:
+        return float(run["final_eval"][subtask]["sample" if policy == "sampled" else policy]["success_rate"])
+    except (KeyError, TypeError, ValueError):
+        return math.nan
 
 
 def run_metrics(frames, success, budget: int) -> dict[str, float]:
@@ -98,7 +118,9 @@ def condition_metrics(suite: dict, policy: str = "sampled") -> dict[str, dict[st
     for r in suite["runs"]:
         if r["eval"] is None or col not in r["eval"] or r["condition"] not in out:
             continue
-        for k, v in {**run_metrics(r["eval"]["frames"], r["eval"][col], suite["budget"]), "seed": r["seed"]}.items():
+        values = {**run_metrics(r["eval"]["frames"], r["eval"][col], suite["budget"]),
+                  "checkpoint": final_success(r, suite["target"], policy), "seed": r["seed"]}
+        for k, v in values.items():
             out[r["condition"]].setdefault(k, []).append(v)
     return {c: {k: np.array(v) for k, v in m.items()} for c, m in out.items()}
 
@@ -128,8 +150,11 @@ def results_markdown(suite: dict, policy: str = "sampled") -> str:
     metrics = {c: m for c, m in condition_metrics(suite, policy).items() if c in planned}
     labels = {c["name"]: c["label"] for c in suite["conditions"]}
     base = suite["baseline"]
+    episodes = next((res["episodes"] for r in suite["runs"] if r.get("final_eval")
+                     for res in r["final_eval"].get(suite["target"], {}).values()), None)
     keys = [("final", "final success", False), ("auc", "AUC (mean success)", False)] + [
-        (f"to{int(t * 100)}", f"frames to {int(t * 100)}%", True) for t in THRESHOLDS]
+        (f"to{int(t * 100)}", f"frames to {int(t * 100)}%", True) for t in THRESHOLDS] + [
+        ("checkpoint", f"final checkpoint ({episodes or 'n/a'} episodes)", False)]
     lines = [f"# {suite['suite']}: held-out {suite['target']} success ({policy} policy)", "",
              f"Budget {suite['budget']:,} frames per run (scale {suite['scale']}), evaluated every {suite['eval_every']:,} "
              "frames. Mean over seeds [95% t interval].", "",
@@ -165,7 +190,24 @@ def results_markdown(suite: dict, policy: str = "sampled") -> str:
               "difference is taken seed by seed: mean difference [95% paired t interval], the paired t-test's "
               "two-sided p, Holm's correction over this table, and an exact sign test's p as a check that assumes "
               "nothing about the differences' distribution (with n seeds it cannot go below 2 / 2^n).", ""]
-    return "\n".join(lines)
+    return "\n".join(lines + _subtask_table(suite, policy, labels, planned))
+
+
+def _subtask_table(suite: dict, policy: str, labels: dict, planned: set) -> list[str]:
+    """Final-checkpoint success on every subtask per condition: what each curriculum learnt on the way."""
+    subtasks = [s for s in SUBTASK_ORDER if any(r.get("final_eval") and s in r["final_eval"] for r in suite["runs"])]
+    if not subtasks:
+        return []
+    lines = [f"## Final checkpoint on every subtask ({policy} policy)", "",
+             "Held-out success of each run's final checkpoint (`final_eval.json`), mean over seeds [95% t interval].", "",
+             "| condition | seeds | " + " | ".join(subtasks) + " |", "|---|---|" + "---|" * len(subtasks)]
+    for c in suite["conditions"]:
+        runs = [r for r in suite["runs"] if r["condition"] == c["name"] and r.get("final_eval")]
+        if c["name"] not in planned or not runs:
+            continue
+        cells = [_est(stats.mean_ci([final_success(r, s, policy) for r in runs]), False) for s in subtasks]
+        lines.append(f"| {labels[c['name']]} | {len(runs)} | " + " | ".join(cells) + " |")
+    return lines + [""]
 
 
 def _differences(title: str, tests: dict, metrics: dict, labels: dict, keys: list, signs: dict | None = None) -> list[str]:

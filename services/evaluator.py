@@ -38,6 +38,7 @@ from pathlib import Path
 import msgpack
 
 from common import messages, topics
+from common.lifecycle import lower_priority
 from common.model import ModelConfig
 from common.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session
 
@@ -166,23 +167,6 @@ def _frames_of(payload: bytes) -> int | None:
     return frames if isinstance(frames, int) and not isinstance(frames, bool) else None
 
 
-def _lower_priority(cfg: EvalConfig, pid: int = 0) -> str:
-    """SCHED_IDLE for process `pid` (0: this one) where possible, else `nice`; returns what was done."""
-    if cfg.idle and hasattr(os, "SCHED_IDLE"):
-        try:
-            os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))
-            return "SCHED_IDLE"
-        except OSError:
-            pass
-    if cfg.nice:
-        try:
-            os.setpriority(os.PRIO_PROCESS, pid, min(19, os.getpriority(os.PRIO_PROCESS, pid) + cfg.nice))
-            return f"nice +{cfg.nice}"
-        except OSError:
-            pass
-    return "normal priority"
-
-
 def _evaluations(cfg: EvalConfig, conn) -> None:
     """The evaluation process: weights payloads in, eval/ values (JSON) out, at the lowest priority.
 
@@ -220,7 +204,7 @@ class _EvalProcess:
         self.proc = ctx.Process(target=_evaluations, args=(cfg, child), name="evaluations", daemon=True)
         self.proc.start()
         # At once, so that even its imports (torch) run on idle CPU only.
-        self.priority = _lower_priority(cfg, self.proc.pid) if lowered else "unchanged"
+        self.priority = lower_priority(self.proc.pid, idle=cfg.idle, nice=cfg.nice) if lowered else "unchanged"
         child.close()
         # A payload is larger than the pipe's buffer: a thread sends it while the child, starved, takes its time.
         self.outbox: queue.Queue[bytes] = queue.Queue()

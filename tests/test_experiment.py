@@ -151,6 +151,35 @@ def _fake_finished(run_dir, record):
     (run_dir / "summary.json").write_text(json.dumps({"frames": record["frames"]}))
     write_eval_rows(run_dir, [0, record["frames"]])
     (run_dir / "checkpoint.pt").write_bytes(b"weights")
+    write_final(run_dir, 500)
+
+
+def write_final(run_dir, episodes, subtasks=("M1S1", "M3S3")):
+    r = {"episodes": episodes, "success_rate": 0.5, "mean_return": 0.4, "mean_length": 30.0}
+    (run_dir / ex.FINAL_NAME).write_text(json.dumps({"frames": 1, "results": {s: {"greedy": r, "sample": r} for s in subtasks}}))
+
+
+def test_a_final_evaluation_counts_only_with_every_result_on_the_episodes_asked(tmp_path):
+    assert not ex.final_evaluated(tmp_path, 500) and ex.final_evaluated(tmp_path, 0)
+    write_final(tmp_path, 500)
+    assert ex.final_evaluated(tmp_path, 500) and not ex.final_evaluated(tmp_path, 100)
+    (tmp_path / ex.FINAL_NAME).write_text('{"results": {"M3S3": {"greedy": {"episodes": 500}}, "M1S1": 3}}')
+    assert not ex.final_evaluated(tmp_path, 500)
+    (tmp_path / ex.FINAL_NAME).write_text("{cut")
+    assert not ex.final_evaluated(tmp_path, 500)
+
+
+def test_a_trained_run_without_a_checkpoint_to_evaluate_is_reported_failed(tmp_path, caplog):
+    cfg = ex.ExperimentConfig(suite="trajectory", out=str(tmp_path), scale=0.01, seeds=1, eval_episodes=4, plot=False,
+                              only=("B",))
+    spec = ex.plan("trajectory", scale=0.01, seeds=1, only=("B",))[0]
+    run_dir = tmp_path / "trajectory" / "B-s0"
+    _fake_finished(run_dir, ex.run_record(spec, cfg.run_options()))
+    (run_dir / ex.FINAL_NAME).unlink()
+    (run_dir / "checkpoint.pt").unlink()
+    with caplog.at_level("ERROR"):
+        assert ex.run(cfg, threading.Event()) == 1
+    assert "no checkpoint.pt is left" in caplog.text
 
 
 def test_runs_shared_by_suites_are_copied_not_trained_again(tmp_path):
@@ -178,13 +207,14 @@ def test_runs_differing_in_seed_frames_curriculum_or_options_are_not_the_same_ru
     record = ex.run_record(spec, cfg.run_options())
     _fake_finished(tmp_path / "trajectory" / "B-s0", record)
     here = tmp_path / "ordering" / "regular-s0"
-    assert ex.equivalent_run(tmp_path, record, here) == tmp_path / "trajectory" / "B-s0"
-    assert ex.equivalent_run(tmp_path, record, tmp_path / "trajectory" / "B-s0") is None  # not itself
+    assert ex.equivalent_run(tmp_path, record, tmp_path / "trajectory" / "B-s0", 500) is None  # not itself
     changed = [{**record, "seed": 1}, {**record, "frames": 60_000}, {**record, "curriculum": {**record["curriculum"], "ordering": "anti"}},
                {**record, "options": {**record["options"], "eval_episodes": 8}}]
-    assert all(ex.equivalent_run(tmp_path, r, here) is None for r in changed)
+    assert all(ex.equivalent_run(tmp_path, r, here, 500) is None for r in changed)
+    assert ex.equivalent_run(tmp_path, record, here, 500) == tmp_path / "trajectory" / "B-s0"
+    assert ex.equivalent_run(tmp_path, record, here, 100) is None  # its final evaluation is on 500 episodes
     write_eval_rows(tmp_path / "trajectory" / "B-s0", [0])  # not finished
-    assert ex.equivalent_run(tmp_path, record, here) is None
+    assert ex.equivalent_run(tmp_path, record, here, 500) is None
 
 
 @pytest.mark.parametrize("args, message", [
@@ -198,7 +228,8 @@ def test_bad_experiment_input_is_one_line_and_status_2(args, message, tmp_path):
     assert result.exit_code == 2 and message in result.output and "Traceback" not in result.output
 
 
-TINY = ["--scale", "0.001", "--seeds", "1", "--workers", "1", "--envs-per-worker", "4", "--eval-episodes", "2"]
+TINY = ["--scale", "0.001", "--seeds", "1", "--workers", "1", "--envs-per-worker", "4", "--eval-episodes", "2",
+        "--final-episodes", "3"]
 
 
 @pytest.mark.integration
@@ -221,6 +252,8 @@ def test_a_tiny_suite_runs_end_to_end_then_is_skipped(procs, tmp_path):
         assert len(frames) == 21  # frame 0 and every budget/20
         assert (run / "teacher_decisions.jsonl").stat().st_size > 0
         assert (run / "learner_metrics.csv").exists() and (run / "experiment.json").exists()
+        final = json.loads((run / ex.FINAL_NAME).read_text())
+        assert final["frames"] >= budget and len(final["results"]) == 9 and ex.final_evaluated(run, 3)
     decisions = [json.loads(line) for line in (suite_dir / "anti-s0" / "teacher_decisions.jsonl").read_text().splitlines()]
     anti = B[::-1] + ["M3S3"]  # B backwards, 500 frames each, then the target
     assert decisions and all(d["subtask"] == anti[min(d["frames"] // 500, 5)] for d in decisions), decisions
@@ -255,3 +288,38 @@ def test_an_interrupted_run_resumes_from_its_checkpoint(procs, tmp_path):
     # No mark lost to the interruption: weights set aside for a mark wait on disk until evaluated.
     assert frames == sorted(set(frames)) and frames[0] == 0 and frames[-1] >= 20_000 and len(frames) == 21, frames
     assert not any((run / "eval_pending").iterdir())
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(300)
+def test_a_run_killed_mid_way_ends_like_an_uncut_one(procs, tmp_path):
+    # A session's end kills every process at once: SIGKILL to the whole tree (experiment, tscl up,
+    # router, learner, workers, teacher, evaluator), then the same command again.
+    args = ["trajectory", "--scale", "0.004", "--seeds", "1", "--workers", "1", "--envs-per-worker", "4",
+            "--eval-episodes", "2", "--final-episodes", "2", "--only", "A", "--no-plot"]
+    uncut = procs.start("experiment", *args, "--out", str(tmp_path / "uncut"), name="uncut")
+    run = tmp_path / "cut" / "trajectory" / "A-s0"
+    p = procs.start("experiment", *args, "--out", str(tmp_path / "cut"), name="cut")
+    wait_for(lambda: ex._frames_so_far(run) >= 8000 or p.poll() is not None, 150, what="some training")
+    assert p.poll() is None, procs.log(p)
+    procs.stop(p, signal.SIGKILL)
+    assert not ex.finished(run, 20_000)
+    p = procs.start("experiment", *args, "--out", str(tmp_path / "cut"), name="again")
+    assert p.wait(200) == 0, procs.log(p)
+    assert uncut.wait(60) == 0, procs.log(uncut)
+    assert "resuming" in procs.log(p)
+    ref = tmp_path / "uncut" / "trajectory" / "A-s0"
+
+    def eval_frames(run_dir):
+        return [int(r.split(",")[0]) for r in (run_dir / "eval.csv").read_text().splitlines()[1:]]
+
+    def summary(run_dir):
+        return json.loads((run_dir / "summary.json").read_text())
+
+    assert eval_frames(run) == eval_frames(ref) and len(eval_frames(ref)) == 21, (eval_frames(run), eval_frames(ref))
+    assert summary(run)["frames"] == summary(ref)["frames"] >= 20_000
+    assert json.loads((run / ex.FINAL_NAME).read_text())["frames"] == summary(ref)["frames"]
+    # The curriculum after the kill is the one of the uncut run: the same subtask at every frame.
+    decisions = [json.loads(line) for line in (run / "teacher_decisions.jsonl").read_text().splitlines()]
+    a = ["M1S1", "M2S1", "M3S1", "M3S2", "M3S3"]  # 2,000 frames each, then the target
+    assert decisions and all(d["subtask"] == a[min(d["frames"] // 2000, 4)] for d in decisions), decisions

@@ -39,7 +39,7 @@ def test_trained_policy_beats_random_on_unseen_seeds(procs, endpoint, tmp_path):
     out = subprocess.run([sys.executable, "-m", "cli", "evaluate", str(run_dir / "checkpoint.pt"), "--subtask", "M1S1",
                           "--episodes", str(EPISODES), "--json"], cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert out.returncode == 0, out.stderr
-    results = json.loads(out.stdout)["results"]
+    results = json.loads(out.stdout)["results"]["M1S1"]
     random_success = random_policy_success(EPISODES)
     trained = results["sample"]["success_rate"]
     print(f"M1S1 after 200K frames: sampled {trained:.1%}, greedy {results['greedy']['success_rate']:.1%}, "

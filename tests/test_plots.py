@@ -159,3 +159,31 @@ def test_suite_folders_are_found_at_any_depth(tmp_path):
                                           tmp_path / "scale0.3/trajectory"]
     assert plots.suite_dirs(tmp_path / "scale0.3" / "trajectory") == [tmp_path / "scale0.3" / "trajectory"]
     assert plots.suite_dirs(tmp_path / "scale0.3" / "trajectory" / "nothing") == []
+
+
+def test_final_checkpoints_get_a_column_and_a_per_subtask_table(tmp_path):
+    suite_dir = make_suite(tmp_path, "trajectory", {"baseline": 0.6, "A": 0.4, "B": 0.3, "C": 0.45}, seeds=3)
+    rng = np.random.default_rng(1)
+    for run in sorted(suite_dir.glob("*-s*")):
+        if run.name == "C-s2":
+            continue  # not evaluated yet: left out, not fatal
+        good = 0.9 if run.name.startswith("B") else 0.2  # B learnt the target, the others did not
+        results = {s: {p: {"episodes": 500, "success_rate": float(np.clip(good + rng.normal(0, 0.02), 0, 1)) if s == "M3S3" else 0.7,
+                           "mean_return": 0.5, "mean_length": 40.0} for p in ("greedy", "sample")}
+                   for s in plots.SUBTASK_ORDER}
+        (run / "final_eval.json").write_text(json.dumps({"frames": 50_000, "results": results}))
+    (suite_dir / "A-s1" / "final_eval.json").write_text("{cut")
+    table = plots.results_markdown(plots.load_suite(suite_dir))
+    means, rest = table.split("## Differences")
+    assert "final checkpoint (500 episodes)" in means
+    b_row = next(line for line in means.splitlines() if line.startswith("| trajectory B |"))
+    assert b_row.split("|")[-2].strip().startswith("0.9")
+    paired = rest.split("## Paired by seed")[1].split("## Final checkpoint on every subtask")[0]
+    b_diff = next(line for line in paired.splitlines() if line.startswith("| trajectory B |"))
+    assert "significant" in b_diff.split("|")[-2]
+    per_subtask = table.split("## Final checkpoint on every subtask")[1]
+    rows = {line.split("|")[1].strip(): line.split("|")[2:-1] for line in per_subtask.splitlines() if line.startswith("| ")}
+    assert rows["condition"][1:] == [f" {s} " for s in plots.SUBTASK_ORDER]
+    assert rows["trajectory A"][0].strip() == "2" and rows["trajectory C"][0].strip() == "2"
+    assert rows["trajectory B"][0].strip() == "3" and rows["trajectory B"][-1].strip().startswith("0.9")
+    assert rows["trajectory B"][1].strip().startswith("0.700")
