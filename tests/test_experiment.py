@@ -268,55 +268,40 @@ def test_a_tiny_suite_runs_end_to_end_then_is_skipped(procs, tmp_path):
 
 
 @pytest.mark.integration
-@pytest.mark.timeout(240)
-def test_an_interrupted_run_resumes_from_its_checkpoint(procs, tmp_path):
-    out = tmp_path / "exp"
-    args = ["trajectory", "--out", str(out), "--scale", "0.004", "--seeds", "1", "--workers", "1",
-            "--envs-per-worker", "4", "--eval-episodes", "2", "--only", "B", "--no-plot"]
-    run = out / "trajectory" / "B-s0"
-    p = procs.start("experiment", *args, name="first")
-    wait_for(lambda: ex._frames_so_far(run) >= 4000 or p.poll() is not None, 120, what="some training")
-    assert p.poll() is None, procs.log(p)
-    assert procs.stop(p, signal.SIGTERM, timeout=90) == 1, procs.log(p)
-    assert "interrupted" in procs.log(p)
-    assert (run / "checkpoint.pt").exists() and not ex.finished(run, 20_000)
-    p = procs.start("experiment", *args, name="second")
-    assert p.wait(180) == 0, procs.log(p)
-    assert "resuming" in procs.log(p) and ex.finished(run, 20_000)
-    assert "resumed from" in (run / "logs" / "learner.log").read_text()
-    frames = [int(r.split(",")[0]) for r in (run / "eval.csv").read_text().splitlines()[1:]]
-    # No mark lost to the interruption: weights set aside for a mark wait on disk until evaluated.
-    assert frames == sorted(set(frames)) and frames[0] == 0 and frames[-1] >= 20_000 and len(frames) == 21, frames
-    assert not any((run / "eval_pending").iterdir())
-
-
-@pytest.mark.integration
-@pytest.mark.timeout(300)
-def test_a_run_killed_mid_way_ends_like_an_uncut_one(procs, tmp_path):
-    # A session's end kills every process at once: SIGKILL to the whole tree (experiment, tscl up,
-    # router, learner, workers, teacher, evaluator), then the same command again.
+@pytest.mark.timeout(360)
+def test_a_run_stopped_then_killed_mid_way_ends_like_an_uncut_one(procs, tmp_path):
+    # Stopped once with SIGTERM (tscl up checkpoints), then killed: a session's end kills every
+    # process at once, so SIGKILL to the whole tree (experiment, tscl up, router, learner,
+    # workers, teacher, evaluator); each time the same command again.
     args = ["trajectory", "--scale", "0.004", "--seeds", "1", "--workers", "1", "--envs-per-worker", "4",
             "--eval-episodes", "2", "--final-episodes", "2", "--only", "A", "--no-plot"]
     uncut = procs.start("experiment", *args, "--out", str(tmp_path / "uncut"), name="uncut")
     run = tmp_path / "cut" / "trajectory" / "A-s0"
-    p = procs.start("experiment", *args, "--out", str(tmp_path / "cut"), name="cut")
-    wait_for(lambda: ex._frames_so_far(run) >= 8000 or p.poll() is not None, 150, what="some training")
-    assert p.poll() is None, procs.log(p)
-    procs.stop(p, signal.SIGKILL)
-    assert not ex.finished(run, 20_000)
-    p = procs.start("experiment", *args, "--out", str(tmp_path / "cut"), name="again")
+    p = procs.start("experiment", *args, "--out", str(tmp_path / "cut"), name="first")
+    for frames, sig in ((4000, signal.SIGTERM), (12_000, signal.SIGKILL)):
+        wait_for(lambda: ex._frames_so_far(run) >= frames or p.poll() is not None, 150, what="some training")
+        assert p.poll() is None, procs.log(p)
+        if sig == signal.SIGTERM:
+            assert procs.stop(p, sig, timeout=90) == 1 and "interrupted" in procs.log(p), procs.log(p)
+        else:
+            procs.stop(p, sig)
+        assert (run / "checkpoint.pt").exists() and not ex.finished(run, 20_000)
+        p = procs.start("experiment", *args, "--out", str(tmp_path / "cut"), name=f"after-{sig.name}")
     assert p.wait(200) == 0, procs.log(p)
     assert uncut.wait(60) == 0, procs.log(uncut)
-    assert "resuming" in procs.log(p)
+    assert "resuming" in procs.log(p) and (run / "logs" / "learner.log").read_text().count("resumed from") == 2
+    assert not any((run / "eval_pending").iterdir())
     ref = tmp_path / "uncut" / "trajectory" / "A-s0"
 
-    def eval_frames(run_dir):
-        return [int(r.split(",")[0]) for r in (run_dir / "eval.csv").read_text().splitlines()[1:]]
+    def eval_points(run_dir):
+        # Each mark (every 1,000 frames) is evaluated on the first weights at or past it that the
+        # evaluator sees, which may be a round late in either run: compare the marks.
+        return [int(r.split(",")[0]) // 1000 for r in (run_dir / "eval.csv").read_text().splitlines()[1:]]
 
     def summary(run_dir):
         return json.loads((run_dir / "summary.json").read_text())
 
-    assert eval_frames(run) == eval_frames(ref) and len(eval_frames(ref)) == 21, (eval_frames(run), eval_frames(ref))
+    assert eval_points(run) == eval_points(ref) == list(range(21)), (eval_points(run), eval_points(ref))
     assert summary(run)["frames"] == summary(ref)["frames"] >= 20_000
     assert json.loads((run / ex.FINAL_NAME).read_text())["frames"] == summary(ref)["frames"]
     # The curriculum after the kill is the one of the uncut run: the same subtask at every frame.
