@@ -104,6 +104,9 @@ class ACModel(nn.Module):
         self.type_embedding = nn.Embedding(cfg.n_types, cfg.cell_embedding_dim)
         self.color_embedding = nn.Embedding(cfg.n_colors, cfg.cell_embedding_dim)
         self.state_embedding = nn.Embedding(cfg.n_states, cfg.cell_embedding_dim)
+        # Where each channel's ids start in the three tables stacked (see encode_image); not
+        # saved: the weights on the wire and in checkpoints stay the three tables.
+        self.register_buffer("cell_offsets", torch.tensor([0, cfg.n_types, cfg.n_types + cfg.n_colors]), persistent=False)
         c1, c2, c3 = cfg.conv_channels
         # 7x7 -> conv 6x6 -> pool 3x3 -> conv 2x2 -> conv 1x1 (torch-ac's MiniGrid CNN).
         self.image_conv = nn.Sequential(
@@ -137,10 +140,13 @@ class ACModel(nn.Module):
 
     def encode_image(self, images: torch.Tensor) -> torch.Tensor:
         """uint8 [B, 7, 7, 3] -> [B, conv_channels[-1]]."""
-        images = images.long()
-        cells = torch.cat([self.type_embedding(images[..., 0]),
-                           self.color_embedding(images[..., 1]),
-                           self.state_embedding(images[..., 2])], dim=-1)  # B x 7 x 7 x 3E
+        # The three lookups (type, colour, state) as one index_select into the tables stacked:
+        # its backward (index_add) took 0.8 ms per 165-observation update against 2.1 ms for three
+        # embedding backwards, a tenth of the learner's update. The ids are in range (the wire
+        # checks them), so no channel reads into another's table.
+        table = torch.cat([self.type_embedding.weight, self.color_embedding.weight, self.state_embedding.weight])
+        ids = images.long() + self.cell_offsets  # B x 7 x 7 x 3
+        cells = table.index_select(0, ids.flatten()).view(*ids.shape[:-1], -1)  # B x 7 x 7 x 3E
         return self.image_conv(cells.permute(0, 3, 1, 2))  # B x 3E x 7 x 7 -> B x C
 
     def encode_text(self, tokens: torch.Tensor) -> torch.Tensor:
@@ -172,18 +178,22 @@ class ACModel(nn.Module):
                         memory: torch.Tensor | None = None,
                         ) -> tuple[Categorical, torch.Tensor, torch.Tensor | None]:
         """`forward` with the missions already through `encode_text` (text [B, text_hidden])."""
-        x = torch.cat([self.encode_image(images), text, self.direction_embedding(directions.long())], dim=1)
-        if self.cfg.use_memory:
-            if memory is None:
-                memory = self.initial_memory(x.shape[0])
-            h, c = self.memory_rnn(x, memory.chunk(2, dim=1))
-            x, memory = h, torch.cat([h, c], dim=1)
-        else:
-            memory = None
+        x, memory = self.features(images, directions, text, memory)
         # validate_args=False: the logits come from the net; the check costs ~50 us per call.
         dist = Categorical(logits=self.actor(x), validate_args=False)
         value = self.critic(x).squeeze(1)
         return dist, value, memory
+
+    def features(self, images: torch.Tensor, directions: torch.Tensor, text: torch.Tensor,
+                 memory: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The joint embedding the actor and the critic read (after the LSTM with use_memory)."""
+        x = torch.cat([self.encode_image(images), text, self.direction_embedding(directions.long())], dim=1)
+        if not self.cfg.use_memory:
+            return x, None
+        if memory is None:
+            memory = self.initial_memory(x.shape[0])
+        h, c = self.memory_rnn(x, memory.chunk(2, dim=1))
+        return h, torch.cat([h, c], dim=1)
 
 
 def resolve_device(spec: str, where: str) -> torch.device:

@@ -57,10 +57,13 @@ class Policy:
 
     @torch.no_grad()
     def __call__(self, images: np.ndarray, directions: np.ndarray, tokens: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        dist, _, _ = self.model.forward_encoded(as_tensor(images, self.device), as_tensor(directions, self.device),
-                                                self._encode_missions(tokens))
+        # The actor head only: acting needs neither the value nor a Categorical (a tenth of a call).
+        x, _ = self.model.features(as_tensor(images, self.device), as_tensor(directions, self.device),
+                                   self._encode_missions(tokens))
+        logp = torch.log_softmax(self.model.actor(x), dim=1)
         if self.greedy:
-            actions = dist.probs.argmax(dim=1)
+            actions = logp.argmax(dim=1)
         else:
-            actions = torch.multinomial(dist.probs, 1, generator=self._gen).squeeze(1)
-        return actions.cpu().numpy().astype(np.uint8), dist.log_prob(actions).cpu().numpy().astype(np.float32)
+            actions = torch.multinomial(logp.exp(), 1, generator=self._gen).squeeze(1)
+        return (actions.cpu().numpy().astype(np.uint8),
+                logp.gather(1, actions.unsqueeze(1)).squeeze(1).cpu().numpy().astype(np.float32))

@@ -10,17 +10,24 @@ from common import messages as m
 from common.rollout import Rollout
 
 
+def random_images(rng, shape) -> np.ndarray:
+    """Cells with type, colour and state ids in the encoding's ranges."""
+    from common.encoding import N_COLORS, N_STATES, N_TYPES
+
+    return np.stack([rng.integers(0, n, shape) for n in (N_TYPES, N_COLORS, N_STATES)], axis=-1).astype(np.uint8)
+
+
 def make_rollout(t=5, b=3, length=6, seed=0) -> Rollout:
     rng = np.random.default_rng(seed)
     return Rollout(
-        images=rng.integers(0, 20, (t, b, 7, 7, 3), dtype=np.uint8),
+        images=random_images(rng, (t, b, 7, 7)),
         directions=rng.integers(0, 4, (t, b), dtype=np.uint8),
         tokens=rng.integers(0, 30, (t, b, length), dtype=np.uint8),
         actions=rng.integers(0, 5, (t, b), dtype=np.uint8),
         rewards=rng.random((t, b), dtype=np.float32),
         dones=rng.random((t, b)) < 0.2,
         logp=-rng.random((t, b), dtype=np.float32),
-        last_images=rng.integers(0, 20, (b, 7, 7, 3), dtype=np.uint8),
+        last_images=random_images(rng, (b, 7, 7)),
         last_directions=rng.integers(0, 4, (b,), dtype=np.uint8),
         last_tokens=rng.integers(0, 30, (b, length), dtype=np.uint8),
     )
@@ -118,6 +125,15 @@ def test_trajectory_shape_and_value_checks():
     bad = dict(body, actions=m.encode_array(np.full((5, 3), 9, np.uint8)))
     with pytest.raises(m.MessageError, match="actions"):
         m.decode(msgpack.packb(bad), m.Trajectory)
+    for c, name in enumerate(("type", "colour", "state")):
+        images = make_rollout().images
+        images[1, 2, 3, 4, c] = 200
+        with pytest.raises(m.MessageError, match=f"images: {name} ids"):
+            m.decode(msgpack.packb(dict(body, images=m.encode_array(images))), m.Trajectory)
+    last_tokens = make_rollout().last_tokens
+    last_tokens[0, 0] = 250
+    with pytest.raises(m.MessageError, match="tokens must be in"):
+        m.decode(msgpack.packb(dict(body, last_tokens=m.encode_array(last_tokens))), m.Trajectory)
     bad = dict(body, images=dict(body["images"], data=body["images"]["data"][:-1]))
     with pytest.raises(m.MessageError, match="bytes"):
         m.decode(msgpack.packb(bad), m.Trajectory)

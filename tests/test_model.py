@@ -154,3 +154,27 @@ def test_model_config_validation():
         ModelConfig(**SIZES, conv_channels=(16, 32))
     with pytest.raises(dataclasses.FrozenInstanceError):
         ModelConfig(**SIZES).hidden = 3  # type: ignore[misc]
+
+
+def test_cell_lookup_matches_three_separate_embeddings_forward_and_backward():
+    # encode_image looks the type, colour and state ids up in the three tables stacked; it must
+    # equal three nn.Embedding lookups side by side, gradients included.
+    import numpy as np
+
+    from tests.test_messages import random_images
+
+    model = ACModel(ModelConfig())
+    images = torch.from_numpy(random_images(np.random.default_rng(0), (9, 7, 7)))
+    out = model.encode_image(images)
+    out.square().sum().backward()
+    fused = [e.weight.grad.clone() for e in (model.type_embedding, model.color_embedding, model.state_embedding)]
+    model.zero_grad()
+    ids = images.long()
+    cells = torch.cat([model.type_embedding(ids[..., 0]), model.color_embedding(ids[..., 1]),
+                       model.state_embedding(ids[..., 2])], dim=-1)
+    ref = model.image_conv(cells.permute(0, 3, 1, 2))
+    ref.square().sum().backward()
+    torch.testing.assert_close(out, ref)
+    for got, e in zip(fused, (model.type_embedding, model.color_embedding, model.state_embedding)):
+        torch.testing.assert_close(got, e.weight.grad)
+    assert "cell_offsets" not in model.state_dict()  # the wire format is unchanged
