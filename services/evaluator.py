@@ -187,8 +187,9 @@ def _evaluations(cfg: EvalConfig, conn) -> None:
     while True:
         try:
             payload = conn.recv_bytes()
+            cpu = time.process_time()
             values = evaluate_weights(cfg, messages.decode(payload, messages.Weights))
-            conn.send_bytes(json.dumps(values).encode())
+            conn.send_bytes(json.dumps({"values": values, "cpu_s": time.process_time() - cpu}).encode())
         except (EOFError, OSError):  # the parent closed the pipe: stop
             return
 
@@ -220,8 +221,12 @@ class _EvalProcess:
     def submit(self, payload: bytes) -> None:
         self.outbox.put(payload)
 
-    def result(self) -> dict[str, float] | None:
-        return json.loads(self.conn.recv_bytes()) if self.conn.poll(0) else None
+    def result(self) -> tuple[dict[str, float], float] | None:
+        """(eval/ values, CPU seconds they took) of the evaluation submitted, None while it runs."""
+        if not self.conn.poll(0):
+            return None
+        reply = json.loads(self.conn.recv_bytes())
+        return reply["values"], reply["cpu_s"]
 
     def check_alive(self) -> None:
         if not self.proc.is_alive():
@@ -283,7 +288,7 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
     child = _EvalProcess(cfg, lowered=True)
     busy: messages.Weights | None = None
     busy_payload = b""
-    evaluations, t0 = 0, 0.0
+    evaluations, t0, cpu_total = 0, 0.0, 0.0
     with open_session(cfg.zenoh) as session:
         pub = session.declare_publisher(topics.metrics(cfg.run, "eval"))
         session.declare_subscriber(topics.weights(cfg.run), inbox)
@@ -314,16 +319,18 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
                     t0 = time.monotonic()
                 elif busy is None and final:
                     break
-                values = child.result() if busy is not None else None
-                if values is not None:
+                result = child.result() if busy is not None else None
+                if result is not None:
+                    values, cpu_s = result
                     row = {"frames": busy.frames, "version": busy.version, "time": time.time(), **values}
                     runlog.write(busy.frames, row)
                     pub.put(messages.encode(messages.Metrics(source="eval", version=busy.version, frames=busy.frames,
                                                              time=row["time"], values=values)))
                     evaluations += 1
-                    log.info("frames %d (version %d): %s in %.1f s; %d waiting", busy.frames, busy.version,
+                    cpu_total += cpu_s
+                    log.info("frames %d (version %d): %s in %.1f s (%.1f CPU-s); %d waiting", busy.frames, busy.version,
                              "  ".join(f"{k.split('/', 2)[2]} {v:.3f}" for k, v in values.items() if "length" not in k),
-                             time.monotonic() - t0, len(pending))
+                             time.monotonic() - t0, cpu_s, len(pending))
                     done_path = pending_dir / f"{busy.frames:015d}.msgpack"  # left on a read-only disk: --resume skips it
                     faults.attempt(done_path, done_path.unlink, True)
                     busy = None
@@ -332,7 +339,8 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
             child.close()
             runlog.close()
             token.undeclare()
-            log.info("evaluator stopped after %d evaluations (%d rejected)", evaluations, rejections.total)
+            log.info("evaluator stopped after %d evaluations, %.1f CPU-s of episodes (%d rejected)", evaluations, cpu_total,
+                     rejections.total)
     return evaluations
 
 

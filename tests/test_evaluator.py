@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import threading
 
 import pytest
@@ -89,7 +90,12 @@ def test_up_with_an_evaluator_writes_rows_keyed_by_frames(procs, endpoint, tmp_p
         assert {m.frames for m in seen} <= set(frames)
         assert set(seen[0].values) == {f"eval/M3S3/{m}_{p}" for m in ("success", "return", "length")
                                        for p in ("greedy", "sampled")}
-    assert "evaluator stopped after" in (run_dir / "logs" / "evaluator.log").read_text()
+    log = (run_dir / "logs" / "evaluator.log").read_text()
+    # Each evaluation's CPU time is logged, and their sum when the evaluator stops.
+    per_eval = [float(x) for x in re.findall(r"in [\d.]+ s \(([\d.]+) CPU-s\)", log)]
+    total = re.findall(r"evaluator stopped after (\d+) evaluations, ([\d.]+) CPU-s of episodes", log)
+    assert per_eval and all(x > 0 for x in per_eval) and len(total) == 1, log[-2000:]
+    assert int(total[0][0]) == len(per_eval) and float(total[0][1]) == pytest.approx(sum(per_eval), abs=0.1 * len(per_eval))
 
 
 def test_up_config_rejects_a_negative_eval_interval():

@@ -392,7 +392,7 @@ def test_up_and_its_evaluator_reject_bad_weights_episodes_and_metrics(procs, end
     assert "exited with" not in procs.log(up), "a child died under the fuzz"
     assert json.loads((run_dir / "summary.json").read_text())["rejected"] == n_up
     # Only the newest weights are decoded, so the evaluator rejects at most what it was sent.
-    rejected = [int(x) for x in re.findall(r"evaluator stopped after \d+ evaluations \((\d+) rejected\)",
+    rejected = [int(x) for x in re.findall(r"evaluator stopped after \d+ evaluations, [\d.]+ CPU-s of episodes \((\d+) rejected\)",
                                             evaluator_log.read_text())]
     assert len(rejected) == 1 and 0 < rejected[0] <= n_weights, evaluator_log.read_text()[-2000:]
     sent.counts["up"] = {"rejected": n_up}
