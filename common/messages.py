@@ -249,16 +249,6 @@ class Trajectory(Message):
             raise MessageError("actions must be in 0..4")
         if max(self.directions.max(), self.last_directions.max()) > 3:
             raise MessageError("directions must be in 0..3")
-        from common.encoding import N_COLORS, N_STATES, N_TYPES
-        from common.tokenizer import VOCAB_SIZE
-
-        # Ids index the model's embedding tables: one out of range would fail the update or, in
-        # the stacked cell tables, read another channel's row.
-        for c, (channel, n) in enumerate((("type", N_TYPES), ("colour", N_COLORS), ("state", N_STATES))):
-            if max(self.images[..., c].max(), self.last_images[..., c].max()) >= n:
-                raise MessageError(f"images: {channel} ids (channel {c}) must be in 0..{n - 1}")
-        if max(self.tokens.max(), self.last_tokens.max()) >= VOCAB_SIZE:
-            raise MessageError(f"tokens must be in 0..{VOCAB_SIZE - 1}")
         if (self.logp > 0).any():
             raise MessageError("behaviour log-probabilities must be <= 0")
 

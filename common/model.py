@@ -142,8 +142,8 @@ class ACModel(nn.Module):
         """uint8 [B, 7, 7, 3] -> [B, conv_channels[-1]]."""
         # The three lookups (type, colour, state) as one index_select into the tables stacked:
         # its backward (index_add) took 0.8 ms per 165-observation update against 2.1 ms for three
-        # embedding backwards, a tenth of the learner's update. The ids are in range (the wire
-        # checks them), so no channel reads into another's table.
+        # embedding backwards, a tenth of the learner's update. The ids are in range (the learner
+        # checks each trajectory on arrival), so no channel reads into another's table.
         table = torch.cat([self.type_embedding.weight, self.color_embedding.weight, self.state_embedding.weight])
         ids = images.long() + self.cell_offsets  # B x 7 x 7 x 3
         cells = table.index_select(0, ids.flatten()).view(*ids.shape[:-1], -1)  # B x 7 x 7 x 3E

@@ -159,7 +159,9 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
         session.declare_queryable(topics.weights(cfg.run), lambda q: q.reply(q.key_expr, latest["payload"]))
         token = session.liveliness().declare_token(topics.alive(cfg.run, "learner", "learner"))
 
-        seen: collections.deque[tuple[str, int, int]] = collections.deque(maxlen=4096)
+        # The last 4096 rollouts' ids, for replays: a dict, since `in` on a deque of them scanned
+        # it all (about 3% of the learner's CPU).
+        seen: collections.OrderedDict[tuple[str, int, int], None] = collections.OrderedDict()
 
         def accept(msg: messages.Trajectory) -> None:
             if max(int(msg.tokens.max()), int(msg.last_tokens.max())) >= cfg.model.vocab_size:
@@ -172,7 +174,9 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
             ident = (msg.worker, msg.seq, msg.policy_version)
             if ident in seen:
                 raise ValueError(f"replayed rollout {msg.seq} of {msg.worker} at version {msg.policy_version}")
-            seen.append(ident)
+            seen[ident] = None
+            if len(seen) > 4096:
+                seen.popitem(last=False)
 
         reported = [time.monotonic()]
 

@@ -125,15 +125,6 @@ def test_trajectory_shape_and_value_checks():
     bad = dict(body, actions=m.encode_array(np.full((5, 3), 9, np.uint8)))
     with pytest.raises(m.MessageError, match="actions"):
         m.decode(msgpack.packb(bad), m.Trajectory)
-    for c, name in enumerate(("type", "colour", "state")):
-        images = make_rollout().images
-        images[1, 2, 3, 4, c] = 200
-        with pytest.raises(m.MessageError, match=f"images: {name} ids"):
-            m.decode(msgpack.packb(dict(body, images=m.encode_array(images))), m.Trajectory)
-    last_tokens = make_rollout().last_tokens
-    last_tokens[0, 0] = 250
-    with pytest.raises(m.MessageError, match="tokens must be in"):
-        m.decode(msgpack.packb(dict(body, last_tokens=m.encode_array(last_tokens))), m.Trajectory)
     bad = dict(body, images=dict(body["images"], data=body["images"]["data"][:-1]))
     with pytest.raises(m.MessageError, match="bytes"):
         m.decode(msgpack.packb(bad), m.Trajectory)
