@@ -560,6 +560,7 @@ def evaluate(
 ):
     """Success rate, mean return and length of a checkpoint on held-out layouts, per subtask and policy."""
     import json
+    import time
 
     with _CliError():
         from common.subtasks import DEFAULT_GRID
@@ -583,13 +584,15 @@ def evaluate(
 
     torch.set_num_threads(1)
     model, version, frames = load_model(checkpoint, model_cfg)
+    cpu = time.process_time()
     results: dict[str, dict] = {}
     for mode in ("greedy", "sample") if policy == "both" else (policy,):
         for s in subtasks:
             pol = Policy(model_cfg, greedy=mode == "greedy", device=device)  # fresh: the same draws on every subtask
             pol.model = model
             results.setdefault(s, {})[mode] = run_eval(pol, s, episodes)
-    report = {"checkpoint": str(checkpoint), "version": version, "frames": frames, "results": results}
+    report = {"checkpoint": str(checkpoint), "version": version, "frames": frames, "results": results,
+              "cpu_s": round(time.process_time() - cpu, 2)}
     if out is not None:
         from common.checkpoint import save_json
 
@@ -600,7 +603,7 @@ def evaluate(
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"{checkpoint} (version {version}, {frames:,} frames)")
+    table = Table(title=f"{checkpoint} (version {version}, {frames:,} frames; episodes took {report['cpu_s']:.1f} CPU-s)")
     for col in ("subtask", "policy", "episodes", "success rate", "mean return", "mean length"):
         table.add_column(col, justify="right")
     for s, by_mode in results.items():

@@ -427,7 +427,8 @@ def run(cfg: ExperimentConfig, stop: threading.Event) -> int:
                 rid, proc, t0 = evaluating
                 evaluating = None
                 if final_evaluated(cfg.suite_dir / rid, cfg.final_episodes):
-                    log.info("final evaluation of %s done in %.0f s", rid, time.monotonic() - t0)
+                    cpu = json.loads((cfg.suite_dir / rid / FINAL_NAME).read_text()).get("cpu_s")
+                    log.info("final evaluation of %s done in %.0f s (%s CPU-s)", rid, time.monotonic() - t0, cpu)
                 else:
                     failed.append(rid)
                     log.error("final evaluation of %s exited with %s; see %s", rid, proc.returncode,

@@ -253,7 +253,7 @@ def test_a_tiny_suite_runs_end_to_end_then_is_skipped(procs, tmp_path):
         assert (run / "teacher_decisions.jsonl").stat().st_size > 0
         assert (run / "learner_metrics.csv").exists() and (run / "experiment.json").exists()
         final = json.loads((run / ex.FINAL_NAME).read_text())
-        assert final["frames"] >= budget and len(final["results"]) == 9 and ex.final_evaluated(run, 3)
+        assert final["frames"] >= budget and len(final["results"]) == 9 and ex.final_evaluated(run, 3) and final["cpu_s"] > 0
     decisions = [json.loads(line) for line in (suite_dir / "anti-s0" / "teacher_decisions.jsonl").read_text().splitlines()]
     anti = B[::-1] + ["M3S3"]  # B backwards, 500 frames each, then the target
     assert decisions and all(d["subtask"] == anti[min(d["frames"] // 500, 5)] for d in decisions), decisions
