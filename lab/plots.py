@@ -110,13 +110,17 @@ def run_metrics(frames, success, budget: int) -> dict[str, float]:
     return out
 
 
+def finished_runs(suite: dict) -> list[dict]:
+    """The runs evaluated up to their budget (a run still training is in the curves, not the tables)."""
+    return [r for r in suite["runs"] if r["eval"] is not None and r["eval"]["frames"][-1] >= suite["budget"]]
+
+
 def condition_metrics(suite: dict, policy: str = "sampled") -> dict[str, dict[str, np.ndarray]]:
-    """Per condition, per metric, the per-seed values (runs without eval.csv are left out); "seed"
-    holds each value's seed."""
+    """Per condition, per metric, the per-seed values of the finished runs; "seed" holds each value's seed."""
     col = f"eval/{suite['target']}/success_{policy}"
     out: dict[str, dict[str, list]] = {c["name"]: {} for c in suite["conditions"]}
-    for r in suite["runs"]:
-        if r["eval"] is None or col not in r["eval"] or r["condition"] not in out:
+    for r in finished_runs(suite):
+        if col not in r["eval"] or r["condition"] not in out:
             continue
         values = {**run_metrics(r["eval"]["frames"], r["eval"][col], suite["budget"]),
                   "checkpoint": final_success(r, suite["target"], policy), "seed": r["seed"]}
@@ -157,7 +161,8 @@ def results_markdown(suite: dict, policy: str = "sampled") -> str:
         ("checkpoint", f"final checkpoint ({episodes or 'n/a'} episodes)", False)]
     lines = [f"# {suite['suite']}: held-out {suite['target']} success ({policy} policy)", "",
              f"Budget {suite['budget']:,} frames per run (scale {suite['scale']}), evaluated every {suite['eval_every']:,} "
-             "frames. Mean over seeds [95% t interval].", "",
+             f"frames; {len(finished_runs(suite))} of {len(suite['runs'])} runs finished (the others are left out). "
+             "Mean over seeds [95% t interval].", "",
              "| condition | seeds | " + " | ".join(k[1] for k in keys) + " |",
              "|---|---|" + "---|" * len(keys)]
     for name, m in metrics.items():
@@ -202,7 +207,7 @@ def _subtask_table(suite: dict, policy: str, labels: dict, planned: set) -> list
              "Held-out success of each run's final checkpoint (`final_eval.json`), mean over seeds [95% t interval].", "",
              "| condition | seeds | " + " | ".join(subtasks) + " |", "|---|---|" + "---|" * len(subtasks)]
     for c in suite["conditions"]:
-        runs = [r for r in suite["runs"] if r["condition"] == c["name"] and r.get("final_eval")]
+        runs = [r for r in finished_runs(suite) if r["condition"] == c["name"] and r.get("final_eval")]
         if c["name"] not in planned or not runs:
             continue
         cells = [_est(stats.mean_ci([final_success(r, s, policy) for r in runs]), False) for s in subtasks]

@@ -120,8 +120,11 @@ def test_missing_runs_are_left_out_not_fatal(tmp_path):
     suite_dir = make_suite(tmp_path, "trajectory", {"baseline": 0.6, "A": 0.4, "B": 0.3, "C": 0.45}, seeds=2)
     (suite_dir / "C-s1" / "eval.csv").unlink()
     (suite_dir / "A-s0" / "eval.csv").write_text("frames,version\n")
+    still_training = suite_dir / "B-s1" / "eval.csv"  # evaluated up to half its budget so far
+    still_training.write_text("".join(still_training.read_text().splitlines(keepends=True)[:11]))
     table = plots.results_markdown(plots.load_suite(suite_dir))
-    assert "| trajectory C | 1 |" in table and "| trajectory A | 1 |" in table
+    assert "| trajectory C | 1 |" in table and "| trajectory A | 1 |" in table and "| trajectory B | 1 |" in table
+    assert "5 of 8 runs finished" in table
     assert "n/a (needs 2 seeds each)" in table
     assert plots.plot_curves(plots.load_suite(suite_dir), tmp_path / "c.png").read_bytes()[:8] == PNG
 
