@@ -23,6 +23,7 @@ def setup_process(name: str, threads: int = 1, level: int = logging.INFO) -> thr
     except RuntimeError:  # only settable once per process, before any parallel work
         pass
     logging.basicConfig(level=level, stream=sys.stderr, format=f"%(asctime)s {name} %(levelname)s %(message)s")
+    threading.excepthook = thread_excepthook
     stop = threading.Event()
 
     def on_signal(signum, _frame):
@@ -34,6 +35,19 @@ def setup_process(name: str, threads: int = 1, level: int = logging.INFO) -> thr
         signal.signal(signal.SIGINT, on_signal)
     return stop
 
+
+
+def thread_excepthook(args: threading.ExceptHookArgs) -> None:
+    """A thread that dies of an OSError logs one line; anything else keeps its traceback.
+
+    TensorBoard's writer thread dies when the disk is full: the run log that owns it counts the
+    refused save, logs it and starts a new writer later (common.runlog), so a traceback per
+    outage would only look like a crash.
+    """
+    if isinstance(args.exc_value, OSError):
+        logging.getLogger("tscl").error("thread %s stopped: %s", args.thread.name if args.thread else "?", args.exc_value)
+        return
+    threading.__excepthook__(args)
 
 
 def lower_priority(pid: int = 0, *, idle: bool = True, nice: int = 10) -> str:

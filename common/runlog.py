@@ -10,6 +10,7 @@ and written, in order, at the next row once the disk accepts them again.
 from __future__ import annotations
 
 import collections
+import contextlib
 import csv
 import io
 import json
@@ -88,6 +89,10 @@ def _csv_line(values: list) -> bytes:
     return buf.getvalue().encode()
 
 
+TB_RETRY_S = 60.0
+"""Seconds before TensorBoard events are tried again after the disk refused them."""
+
+
 class RunLog:
     def __init__(self, run_dir: Path, name: str, columns: tuple[str, ...], faults: DiskFaults, tensorboard: bool = True,
                  tb_every: float = 1.0):
@@ -103,13 +108,10 @@ class RunLog:
         for line in rows[len(rows) - behind:] if behind > 0 else []:
             self._pending.append((b"", self._csv_row(json.loads(line))))
         self._flush()
+        self._tb_dir = run_dir / "tb" if tensorboard else None
         self._tb = None
         self._tb_every = tb_every
         self._tb_last = -float("inf")
-        if tensorboard:
-            from torch.utils.tensorboard import SummaryWriter
-
-            self._tb = SummaryWriter(str(run_dir / "tb"))
 
     def _csv_row(self, row: dict) -> bytes:
         return _csv_line([row.get(c, "") for c in self.columns])
@@ -129,11 +131,31 @@ class RunLog:
         self._pending.append((json.dumps(row).encode() + b"\n", self._csv_row(row)))
         self._flush()
         # TensorBoard events cost ~5 ms a row (a fifth of an update): at most one row per tb_every seconds.
-        if self._tb is not None and time.monotonic() - self._tb_last >= self._tb_every:
+        if self._tb_dir is not None and time.monotonic() - self._tb_last >= self._tb_every:
             self._tb_last = time.monotonic()
+            self._faults.attempt(self._tb_dir, self._tb_write, step, row)
+
+    def _tb_write(self, step: int, row: dict[str, float | int]) -> None:
+        from torch.utils.tensorboard import SummaryWriter
+
+        if self._tb is None:  # the first time, and after a failure: a new event file
+            self._tb = SummaryWriter(str(self._tb_dir))
+        try:
             for k, v in row.items():
                 if "/" in k:
                     self._tb.add_scalar(k, v, step)
+        except OSError:
+            # The writer's thread died on the disk's error and re-raises it at every call from now
+            # on: a new writer (and event file) later, not one a second while the disk stays full.
+            self._close_tb()
+            self._tb_last = time.monotonic() + TB_RETRY_S
+            raise
+
+    def _close_tb(self) -> None:
+        tb, self._tb = self._tb, None
+        if tb is not None:
+            with contextlib.suppress(OSError):  # a writer whose thread died raises its error again
+                tb.close()
 
     def _flush(self) -> None:
         """Write the rows held back, oldest first, until the disk refuses one."""
@@ -144,8 +166,7 @@ class RunLog:
         self._flush()
         self._jsonl.close()
         self._csv.close()
-        if self._tb is not None:
-            self._tb.close()
+        self._close_tb()
 
 
 def last_row(run_dir: Path, name: str) -> dict | None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import errno
 import json
+import time
 import logging
 import os
 import signal
@@ -141,6 +142,40 @@ def test_run_log_rows_wait_out_a_full_disk_in_order(disk, caplog):
     assert [r["version"] for r in rows] == [1, 2, 3, 4, 5]
     csv_lines = (disk.path / "m.csv").read_text().splitlines()
     assert csv_lines[0] == ",".join(cols) and [x.split(",")[0] for x in csv_lines[1:]] == ["1", "2", "3", "4", "5"]
+
+
+def test_tensorboard_events_refused_by_a_full_disk_cost_nothing_but_events(disk, caplog, monkeypatch):
+    # TensorBoard's writer thread dies on ENOSPC and re-raises it at every later add_scalar: the
+    # run log must count it like any refused save, go on writing rows, and start a new event
+    # file once the disk takes writes again.
+    import threading
+
+    import common.runlog as runlog
+    from common.lifecycle import thread_excepthook
+
+    monkeypatch.setattr(runlog, "TB_RETRY_S", 0.0)
+    monkeypatch.setattr(threading, "excepthook", thread_excepthook)  # as every service has it
+    cols = ("version", "frames", "losses/total")
+    f = faults(caplog)
+    rl = RunLog(disk.path, "m", cols, f, tensorboard=True, tb_every=0.0)
+    rl.write(10, {"version": 1, "frames": 10, "losses/total": 0.5})
+    disk.fill()
+    deadline = time.monotonic() + 30
+    v = 1
+    while time.monotonic() < deadline and not any("tb" in e for e in errors(caplog)):
+        v += 1
+        rl.write(10 * v, {"version": v, "frames": 10 * v, "losses/total": 0.5})
+        time.sleep(0.05)
+    assert any("tb" in e for e in errors(caplog)), "the writer thread never met the full disk"
+    disk.free()
+    before = {p.name for p in (disk.path / "tb").iterdir()}
+    for _ in range(3):
+        v += 1
+        rl.write(10 * v, {"version": v, "frames": 10 * v, "losses/total": 0.5})
+    rl.close()
+    after = {p.name for p in (disk.path / "tb").iterdir()}
+    assert after - before and all((disk.path / "tb" / n).stat().st_size > 0 for n in after - before)
+    assert [json.loads(x)["version"] for x in (disk.path / "m.jsonl").read_text().splitlines()] == list(range(1, v + 1))
 
 
 def test_run_log_reopened_after_a_kill_between_its_two_files(tmp_path, caplog):
@@ -294,3 +329,22 @@ def test_teacher_on_a_full_disk_holds_its_decisions_until_they_are_saved(disk, p
     out = procs.log(t)
     assert out.count("cannot write") == 1 and "teacher_state.json: No space left on device" in out
     assert "teacher_state.json again after" in out and "Traceback" not in out
+
+
+def test_a_thread_dying_of_an_os_error_logs_one_line_and_others_keep_their_traceback(caplog, capsys, monkeypatch):
+    import threading
+
+    from common.lifecycle import thread_excepthook
+
+    monkeypatch.setattr(threading, "excepthook", thread_excepthook)
+
+    def die(exc):
+        raise exc
+
+    for exc in (OSError(errno.ENOSPC, "No space left on device"), ValueError("a bug")):
+        t = threading.Thread(target=die, args=(exc,), name=f"dies-of-{type(exc).__name__}")
+        t.start()
+        t.join()
+    err = capsys.readouterr().err
+    assert "thread dies-of-OSError stopped: [Errno 28] No space left on device" in caplog.text
+    assert "Traceback" in err and "ValueError: a bug" in err and "OSError" not in err
