@@ -36,7 +36,6 @@ def setup_process(name: str, threads: int = 1, level: int = logging.INFO) -> thr
     return stop
 
 
-
 def thread_excepthook(args: threading.ExceptHookArgs) -> None:
     """A thread that dies of an OSError logs one line; anything else keeps its traceback.
 
@@ -69,3 +68,13 @@ def lower_priority(pid: int = 0, *, idle: bool = True, nice: int = 10) -> str:
         except OSError:
             pass
     return "normal priority"
+
+
+def restore_priority(pid: int) -> None:
+    """Undo `lower_priority(pid)` where the system lets us (back to SCHED_OTHER at our own nice value)."""
+    try:
+        if hasattr(os, "SCHED_IDLE") and os.sched_getscheduler(pid) == os.SCHED_IDLE:
+            os.sched_setscheduler(pid, os.SCHED_OTHER, os.sched_param(0))
+        os.setpriority(os.PRIO_PROCESS, pid, os.getpriority(os.PRIO_PROCESS, 0))
+    except OSError:  # gone already, or lowering the nice value back needs a privilege we lack
+        pass

@@ -23,10 +23,13 @@ run evaluates the target task on held-out seeds every BUDGET / 20 frames.
 Runs are `tscl up` child processes, `--jobs` at a time, each with its own router port on
 127.0.0.1 and its own folder `<out>/<suite>/<condition>-s<seed>/`. A finished run (its
 summary.json shows the budget reached) is skipped; an interrupted one continues from its
-checkpoint with `tscl up --resume`. Once a run has trained its budget, its final checkpoint is
+checkpoint with `tscl up --resume`; one with no checkpoint to resume (killed before its first,
+or in a clone, where checkpoints are not committed) starts afresh, after what its earlier
+attempt left is removed. Once a run has trained its budget, its final checkpoint is
 evaluated on `final_episodes` held-out episodes of every subtask, greedy and sampled
 (`final_eval.json`: the target on many more episodes than the curve's points, and what the
-curriculum learnt on the way), in a child process under SCHED_IDLE while the next run trains.
+curriculum learnt on the way), in a child process under SCHED_IDLE while runs train and at
+normal priority once none does.
 A run that a suite in the same `out` already finished with
 the same curriculum, seed, budget and options (the baseline is in all four suites, manual B at
 the default pacing too) is copied from there, not trained again. When every run is done the
@@ -366,6 +369,29 @@ def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> dict[str, dic
     return records
 
 
+ATTEMPT_FILES = ("config.json", SUMMARY, "eval.csv", "eval.jsonl", "learner_metrics.csv", "learner_metrics.jsonl",
+                 "teacher_state.json", "teacher_decisions.jsonl", FINAL_NAME, "final_eval.log")
+ATTEMPT_DIRS = ("eval_pending", "tb", "snapshots")
+"""What a run's `tscl up` writes, besides its checkpoint and up.log (appended to, kept)."""
+
+
+def clear_attempt(run_dir: Path) -> bool:
+    """Remove what an earlier attempt of a run left, so that a run started afresh (it has no
+    checkpoint to resume: killed before its first one, or a clone without checkpoints) does not
+    append to another attempt's rows and decisions; True if there was anything."""
+    found = False
+    for name in ATTEMPT_FILES:
+        path = run_dir / name
+        if path.exists():
+            path.unlink()
+            found = True
+    for name in ATTEMPT_DIRS:
+        if (run_dir / name).is_dir():
+            shutil.rmtree(run_dir / name)
+            found = True
+    return found
+
+
 def _start(args: list[str], log_path: Path) -> subprocess.Popen:
     with open(log_path, "a") as out:
         return subprocess.Popen([sys.executable, "-m", "cli", *args], stdout=out, stderr=subprocess.STDOUT,
@@ -376,7 +402,7 @@ def run(cfg: ExperimentConfig, stop: threading.Event) -> int:
     """Run (or resume) every run of the suite, `jobs` at a time, and evaluate each final checkpoint;
     0 when all are done, 1 otherwise."""
     from common.checkpoint import remove_stale_temps
-    from common.lifecycle import lower_priority
+    from common.lifecycle import lower_priority, restore_priority
 
     specs = plan(cfg.suite, scale=cfg.scale, seeds=cfg.seeds, first_seed=cfg.first_seed, only=cfg.only)
     records = write_manifest(cfg, specs)
@@ -402,6 +428,7 @@ def run(cfg: ExperimentConfig, stop: threading.Event) -> int:
              cfg.suite, len(specs), f"{specs[0].frames:,}", len(specs) - len(todo), len(finals), cfg.jobs, cfg.suite_dir)
     active: dict[str, tuple[subprocess.Popen, RunSpec, float]] = {}
     evaluating: tuple[str, subprocess.Popen, float] | None = None
+    lowered = False  # the final evaluation running is on idle CPU only
     last_status = time.monotonic()
     try:
         while (todo or active or finals or evaluating) and not stop.is_set():
@@ -409,6 +436,8 @@ def run(cfg: ExperimentConfig, stop: threading.Event) -> int:
                 spec = todo.pop(0)
                 run_dir = cfg.suite_dir / spec.id
                 resume = (run_dir / "checkpoint.pt").exists()
+                if not resume and clear_attempt(run_dir):
+                    log.info("%s starts afresh: removed what an attempt without a checkpoint left", spec.id)
                 proc = _start(up_args(spec, cfg, run_dir, _free_port(), resume), run_dir / "up.log")
                 active[spec.id] = (proc, spec, time.monotonic())
                 log.info("started %s%s (pid %d)", spec.id, " (resuming)" if resume else "", proc.pid)
@@ -437,11 +466,16 @@ def run(cfg: ExperimentConfig, stop: threading.Event) -> int:
                 rid = finals.pop(0)
                 remove_stale_temps(cfg.suite_dir / rid / FINAL_NAME)
                 proc = _start(final_args(cfg.suite_dir / rid, cfg), cfg.suite_dir / rid / "final_eval.log")
-                # Only on CPU that training leaves idle; at full speed once nothing else runs.
-                priority = lower_priority(proc.pid)
+                # Only on CPU that training leaves idle while runs train; at full speed once none does.
+                priority = lower_priority(proc.pid) if todo or active else "normal priority"
+                lowered = priority != "normal priority"
                 evaluating = (rid, proc, time.monotonic())
                 log.info("evaluating %s's final checkpoint on %d episodes per subtask and policy (pid %d, %s)",
                          rid, cfg.final_episodes, proc.pid, priority)
+            if evaluating is not None and lowered and not todo and not active:
+                restore_priority(evaluating[1].pid)  # training is over: idle CPU could be none at all
+                lowered = False
+                log.info("no run is training: the final evaluation of %s is no longer on idle CPU only", evaluating[0])
             if active and time.monotonic() - last_status >= cfg.status_every_s:
                 last_status = time.monotonic()
                 log.info("%d to start, running: %s", len(todo), ", ".join(

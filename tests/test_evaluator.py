@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import re
 import threading
 
@@ -103,3 +104,22 @@ def test_up_config_rejects_a_negative_eval_interval():
 
     with pytest.raises(ValueError, match="up.eval_every"):
         UpConfig(eval_every=-1)
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux only")
+def test_a_lowered_process_can_be_given_back_its_priority():
+    import subprocess
+    import sys
+
+    from common.lifecycle import lower_priority, restore_priority
+
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        assert lower_priority(child.pid) == "SCHED_IDLE" and os.sched_getscheduler(child.pid) == os.SCHED_IDLE
+        restore_priority(child.pid)
+        assert os.sched_getscheduler(child.pid) == os.SCHED_OTHER
+        assert os.getpriority(os.PRIO_PROCESS, child.pid) == os.getpriority(os.PRIO_PROCESS, 0)
+    finally:
+        child.kill()
+        child.wait()
+    restore_priority(child.pid)  # a process gone already is no error

@@ -308,3 +308,21 @@ def test_a_run_stopped_then_killed_mid_way_ends_like_an_uncut_one(procs, tmp_pat
     decisions = [json.loads(line) for line in (run / "teacher_decisions.jsonl").read_text().splitlines()]
     a = ["M1S1", "M2S1", "M3S1", "M3S2", "M3S3"]  # 2,000 frames each, then the target
     assert decisions and all(d["subtask"] == a[min(d["frames"] // 2000, 4)] for d in decisions), decisions
+
+
+def test_a_run_started_afresh_does_not_append_to_an_earlier_attempt(tmp_path):
+    # Killed before its first checkpoint (or cloned without checkpoints): its run folder holds
+    # rows of an attempt that cannot be resumed, which the fresh start must not append to.
+    run_dir = tmp_path / "B-s0"
+    run_dir.mkdir()
+    write_eval_rows(run_dir, [0, 1000])
+    for name in ("summary.json", "teacher_state.json", "teacher_decisions.jsonl", "learner_metrics.csv", "config.json"):
+        (run_dir / name).write_text("{}")
+    for name in ("eval_pending", "tb"):
+        (run_dir / name).mkdir()
+        (run_dir / name / "x").write_bytes(b"x")
+    (run_dir / "experiment.json").write_text("{}")
+    (run_dir / "up.log").write_text("the first attempt\n")
+    assert ex.clear_attempt(run_dir)
+    assert sorted(p.name for p in run_dir.iterdir()) == ["experiment.json", "up.log"]
+    assert not ex.clear_attempt(run_dir)  # nothing left to clear

@@ -178,3 +178,26 @@ def test_cell_lookup_matches_three_separate_embeddings_forward_and_backward():
     for got, e in zip(fused, (model.type_embedding, model.color_embedding, model.state_embedding)):
         torch.testing.assert_close(got, e.weight.grad)
     assert "cell_offsets" not in model.state_dict()  # the wire format is unchanged
+
+
+@pytest.mark.parametrize("greedy", [False, True])
+def test_acting_from_the_actor_head_matches_the_full_forward(greedy):
+    # Policy reads only the actor head: its actions and log-probabilities must be those of the
+    # Categorical that ACModel.forward returns.
+    import numpy as np
+
+    from common.policy import Policy
+    from tests.test_messages import random_images
+
+    rng = np.random.default_rng(3)
+    policy = Policy(ModelConfig(), greedy=greedy, seed=5)
+    images = random_images(rng, (12, 7, 7))
+    directions = rng.integers(0, 4, 12).astype(np.uint8)
+    tokens = np.zeros((12, 8), np.uint8)
+    tokens[:, :3] = rng.integers(1, 30, (12, 3))
+    actions, logp = policy(images, directions, tokens)
+    with torch.no_grad():
+        dist, _, _ = policy.model(torch.from_numpy(images), torch.from_numpy(directions), torch.from_numpy(tokens))
+    torch.testing.assert_close(torch.from_numpy(logp), dist.log_prob(torch.from_numpy(actions).long()))
+    if greedy:
+        assert (actions == dist.probs.argmax(1).numpy()).all()
