@@ -369,27 +369,22 @@ def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> dict[str, dic
     return records
 
 
-ATTEMPT_FILES = ("config.json", SUMMARY, "eval.csv", "eval.jsonl", "learner_metrics.csv", "learner_metrics.jsonl",
-                 "teacher_state.json", "teacher_decisions.jsonl", FINAL_NAME, "final_eval.log")
-ATTEMPT_DIRS = ("eval_pending", "tb", "snapshots")
-"""What a run's `tscl up` writes, besides its checkpoint and up.log (appended to, kept)."""
+KEPT_ON_RESTART = (SPEC_NAME, "up.log")
+"""What a run started afresh keeps of its folder: what it is, and the log of every attempt."""
 
 
 def clear_attempt(run_dir: Path) -> bool:
-    """Remove what an earlier attempt of a run left, so that a run started afresh (it has no
-    checkpoint to resume: killed before its first one, or a clone without checkpoints) does not
-    append to another attempt's rows and decisions; True if there was anything."""
-    found = False
-    for name in ATTEMPT_FILES:
-        path = run_dir / name
-        if path.exists():
+    """Remove what an earlier attempt of a run left (rows, decisions, teacher state, summary,
+    pending weights, events), so that a run started afresh (it has no checkpoint to resume:
+    killed before its first one, or a clone without checkpoints) does not append to another
+    attempt's files; True if there was anything."""
+    stale = [p for p in run_dir.iterdir() if p.name not in KEPT_ON_RESTART]
+    for path in stale:
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
             path.unlink()
-            found = True
-    for name in ATTEMPT_DIRS:
-        if (run_dir / name).is_dir():
-            shutil.rmtree(run_dir / name)
-            found = True
-    return found
+    return bool(stale)
 
 
 def _start(args: list[str], log_path: Path) -> subprocess.Popen:

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from lab import stats
+from lab.experiment import FINAL_NAME
 
 THRESHOLDS = (0.25, 0.5)
 SUBTASK_ORDER = ("M1S1", "M2S1", "M3S1", "M1S2", "M2S2", "M3S2", "M1S3", "M2S3", "M3S3")
@@ -67,7 +68,7 @@ def read_decisions(run_dir: Path) -> list[dict]:
 def read_final(run_dir: Path) -> dict | None:
     """final_eval.json's results ({subtask: {greedy|sample: {success_rate, ...}}}), None if absent or unreadable."""
     try:
-        results = json.loads((Path(run_dir) / "final_eval.json").read_text())["results"]
+        results = json.loads((Path(run_dir) / FINAL_NAME).read_text())["results"]
     except (OSError, ValueError, KeyError, TypeError):
         return None
     return results if isinstance(results, dict) else None
