@@ -1,7 +1,8 @@
 """`tscl plot DIR`: learning curves like the paper's figs. 4-7 and a results table per suite.
 
 Reads what `tscl experiment` leaves (`<suite>/suite.json`, and per run eval.csv,
-experiment.json and teacher_decisions.jsonl) and writes, next to suite.json:
+experiment.json and, for teachers, teacher_decisions.jsonl or the teacher_shares.csv made from
+it) and writes, next to suite.json:
 
 - `<suite>_curves.png`: held-out target-task success and return against learner frames,
   sampled and greedy policy, mean and 95% t band over seeds, a dashed vertical line where
@@ -52,17 +53,48 @@ def read_eval(run_dir: Path) -> dict[str, np.ndarray] | None:
     return out
 
 
-def read_decisions(run_dir: Path) -> list[dict]:
-    path = Path(run_dir) / "teacher_decisions.jsonl"
-    if not path.exists():
-        return []
-    out = []
-    for line in path.read_text().splitlines():
-        try:
-            out.append(json.loads(line))
-        except ValueError:  # a line cut by a kill
-            continue
-    return out
+SHARES_NAME = "teacher_shares.csv"
+"""Per run of a teacher, its decisions per subtask in each of SHARE_BINS frame bins: what the
+teacher figure needs, small enough to commit (the decisions log is about 19 MB a 5M-frame run)."""
+SHARE_BINS = 100
+
+
+def is_teacher(condition: dict) -> bool:
+    return condition["curriculum"]["name"] not in ("target", "manual")
+
+
+def decision_counts(run_dir: Path, budget: int) -> np.ndarray:
+    """Decisions per subtask (rows, SUBTASK_ORDER) and frame bin (SHARE_BINS columns over [0, budget]).
+
+    From teacher_decisions.jsonl when the run folder has it (a line cut by a kill is skipped),
+    written to teacher_shares.csv on the way; else from teacher_shares.csv (a clone, where the
+    logs are not committed); zeros if neither exists.
+    """
+    from common.checkpoint import write_atomic
+
+    run_dir = Path(run_dir)
+    counts = np.zeros((len(SUBTASK_ORDER), SHARE_BINS), np.int64)
+    edges = np.linspace(0, budget, SHARE_BINS + 1)
+    log_path, shares_path = run_dir / "teacher_decisions.jsonl", run_dir / SHARES_NAME
+    if log_path.exists():
+        with log_path.open() as f:
+            for line in f:
+                try:
+                    d = json.loads(line)
+                except ValueError:
+                    continue
+                if d.get("subtask") in SUBTASK_ORDER:
+                    b = min(int(np.searchsorted(edges, d["frames"], side="right")) - 1, SHARE_BINS - 1)
+                    counts[SUBTASK_ORDER.index(d["subtask"]), b] += 1
+        rows = ["frames_from,frames_to," + ",".join(SUBTASK_ORDER)]
+        rows += [f"{int(edges[b])},{int(edges[b + 1])}," + ",".join(str(int(n)) for n in counts[:, b]) for b in range(SHARE_BINS)]
+        write_atomic(shares_path, ("\n".join(rows) + "\n").encode(), sync=False)
+    elif shares_path.exists():
+        with shares_path.open(newline="") as f:
+            for b, row in enumerate(csv.DictReader(f)):
+                if b < SHARE_BINS:
+                    counts[:, b] = [int(row[s]) for s in SUBTASK_ORDER]
+    return counts
 
 
 def read_final(run_dir: Path) -> dict | None:
@@ -75,12 +107,14 @@ def read_final(run_dir: Path) -> dict | None:
 
 
 def load_suite(suite_dir: Path) -> dict:
-    """The manifest with, per run, its eval arrays (None before any), its decisions and its final evaluation."""
+    """The manifest with, per run, its eval arrays (None before any), its final evaluation and, for
+    teachers, its decisions per subtask and frame bin."""
     suite_dir = Path(suite_dir)
     suite = json.loads((suite_dir / "suite.json").read_text())
     for r in suite["runs"]:
         r["eval"] = read_eval(suite_dir / r["id"])
-        r["decisions"] = read_decisions(suite_dir / r["id"])
+        teacher = any(is_teacher(c) for c in suite["conditions"] if c["name"] == r["condition"])
+        r["decision_counts"] = decision_counts(suite_dir / r["id"], suite["budget"]) if teacher else None
         r["final_eval"] = read_final(suite_dir / r["id"])
     return suite
 
@@ -372,24 +406,17 @@ def plot_segments(suite: dict, path: Path, policy: str = "sampled") -> Path | No
     return path
 
 
-def plot_teacher(suite: dict, path: Path, bins: int = 40) -> Path | None:
+def plot_teacher(suite: dict, path: Path) -> Path | None:
     """Per teacher condition, the share of decisions choosing each subtask per frame bin, pooled over seeds."""
     import matplotlib.pyplot as plt
 
-    teachers = [c for c in suite["conditions"] if c["curriculum"]["name"] not in ("target", "manual")]
+    teachers = [c for c in suite["conditions"] if is_teacher(c)]
     if not teachers:
         return None
-    edges = np.linspace(0, suite["budget"], bins + 1)
     fig, axes = plt.subplots(len(teachers), 1, figsize=(10, 2.6 * len(teachers)), squeeze=False)
     for ax, c in zip(axes[:, 0], teachers):
-        counts = np.zeros((len(SUBTASK_ORDER), bins))
-        for r in suite["runs"]:
-            if r["condition"] != c["name"]:
-                continue
-            for d in r["decisions"]:
-                if d.get("subtask") in SUBTASK_ORDER:
-                    b = min(int(np.searchsorted(edges, d["frames"], side="right")) - 1, bins - 1)
-                    counts[SUBTASK_ORDER.index(d["subtask"]), b] += 1
+        counts = sum((r["decision_counts"] for r in suite["runs"] if r["condition"] == c["name"]),
+                     np.zeros((len(SUBTASK_ORDER), SHARE_BINS), np.int64))
         share = counts / np.maximum(counts.sum(axis=0, keepdims=True), 1)
         im = ax.imshow(share, aspect="auto", origin="lower", cmap="viridis", vmin=0, vmax=1,
                        extent=(0, suite["budget"], -0.5, len(SUBTASK_ORDER) - 0.5), interpolation="nearest")

@@ -81,6 +81,31 @@ def test_teacher_suite_writes_curves_choices_and_a_table(tmp_path):
     assert "Welch interval" in table and "Holm" in table
 
 
+def test_teacher_choices_are_summarised_to_a_small_file_that_a_clone_plots_from(tmp_path):
+    suite_dir = make_suite(tmp_path, "teacher", {"baseline": 0.6, "manualB": 0.3, "online": 0.6, "window": 0.58,
+                                                 "sampling": 0.35, "uniform": 0.62}, seeds=2)
+    suite = plots.load_suite(suite_dir)
+    online = next(r for r in suite["runs"] if r["id"] == "online-s0")
+    counts = online["decision_counts"]
+    assert counts.shape == (9, plots.SHARE_BINS) and counts.sum() == 300  # the torn line is not counted
+    handover = suite["conditions"][[c["name"] for c in suite["conditions"]].index("online")]["curriculum"]["teacher_frames"]
+    first_target_bin = int(np.ceil(handover / suite["budget"] * plots.SHARE_BINS))
+    m3s3 = plots.SUBTASK_ORDER.index("M3S3")
+    assert counts[m3s3, :first_target_bin - 1].sum() == 0 and counts[:, first_target_bin:].sum() == counts[m3s3, first_target_bin:].sum()
+    assert counts[plots.SUBTASK_ORDER.index("M1S1")].sum() == counts[plots.SUBTASK_ORDER.index("M2S1")].sum() > 0
+    assert next(r for r in suite["runs"] if r["id"] == "baseline-s0")["decision_counts"] is None  # not a teacher
+    shares = suite_dir / "online-s0" / plots.SHARES_NAME
+    assert shares.stat().st_size < 5_000
+    # A clone has the summaries, not the logs: the same counts, the same figure.
+    figure = plots.plot_teacher(suite, tmp_path / "from-logs.png").read_bytes()
+    for log in suite_dir.glob("*/teacher_decisions.jsonl"):
+        log.unlink()
+    clone = plots.load_suite(suite_dir)
+    for a, b in zip(suite["runs"], clone["runs"]):
+        assert (a["decision_counts"] is None and b["decision_counts"] is None) or (a["decision_counts"] == b["decision_counts"]).all()
+    assert plots.plot_teacher(clone, tmp_path / "from-shares.png").read_bytes() == figure
+
+
 def test_metrics_of_a_run_follow_its_curve():
     frames = np.array([0, 10, 20, 30, 40], float)
     success = np.array([0.0, 0.2, 0.4, 0.6, 0.8])
