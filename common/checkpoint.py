@@ -10,7 +10,7 @@ import io
 import json
 import logging
 import os
-import tempfile
+import threading
 from pathlib import Path
 from typing import Any, Callable
 
@@ -27,8 +27,15 @@ def write_atomic(path: str | Path, data: bytes, sync: bool = True) -> None:
     path = Path(path)
     tmp = None
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        # One writer per file (see remove_stale_temps), so a name per thread is enough; cheaper
+        # than mkstemp's random name, and the teacher writes its state tens of times a second.
+        name = path.parent / f".{path.name}.{os.getpid()}-{threading.get_ident()}.tmp"
+        try:
+            fd = os.open(name, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        except FileNotFoundError:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(name, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        tmp = name
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()

@@ -18,7 +18,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from common.checkpoint import DiskFaults, load_json, remove_stale_temps, save_json
+import json
+
+from common.checkpoint import DiskFaults, load_json, remove_stale_temps, write_atomic
 from common.runlog import LineFile
 
 LOG_KEY = "log"
@@ -61,7 +63,9 @@ class Journal:
         lines = self._unlogged + rows
         record = {"size": self.log.size + sum(len(r.encode()) for r in lines), "rows": lines}
         # Not fsynced: a commit happens per batch of decisions, and what it guards against is a kill.
-        if not self.faults.attempt(self.state_path, save_json, self.state_path, {**state, LOG_KEY: record}, False):
+        # Compact: it is written tens of times a second.
+        data = json.dumps({**state, LOG_KEY: record}, separators=(",", ":")).encode()
+        if not self.faults.attempt(self.state_path, write_atomic, self.state_path, data, False):
             return False
         self._unlogged = lines
         self._append_unlogged()

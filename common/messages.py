@@ -10,6 +10,7 @@ and keep running. Unknown extra keys are ignored so that the schema can grow.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import zlib
 from dataclasses import dataclass, field
@@ -328,6 +329,11 @@ def encode(msg: Message) -> bytes:
             value = {k: encode_array(a) for k, a in value.items()}
         body[f.name] = value
     return msgpack.packb(body, use_bin_type=True)
+
+
+def json_line(msg: Message) -> str:
+    """A message without arrays (a decision, an episode) as one JSON line: the decisions log, `tscl monitor --json`."""
+    return json.dumps({"v": SCHEMA_VERSION, "kind": msg.kind, **vars(msg)}) + "\n"
 
 
 def decode(payload: bytes, expected: type[Message], max_bytes: int | None = None) -> Any:

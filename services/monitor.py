@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import collections
-import json
 import logging
 import os
 import sys
@@ -74,9 +73,7 @@ def run(run_name: str, opts: ZenohOptions, stop: threading.Event, as_json: bool 
         if d is None:
             return
         if as_json:
-            import dataclasses
-
-            print(json.dumps({"v": messages.SCHEMA_VERSION, "kind": d.kind, **dataclasses.asdict(d)}), flush=True)
+            print(messages.json_line(d), end="", flush=True)
         view.decision(d)
 
     def on_episode(sample) -> None:

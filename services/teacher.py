@@ -21,7 +21,6 @@ written (disk full, read-only) the teacher decides nothing new and retries the c
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import threading
 import time
@@ -135,7 +134,6 @@ def check_episode(key: str, e: messages.Episode) -> None:
 
 
 def run(cfg: TeacherConfig, stop: threading.Event) -> Teacher:
-    import json
     import queue
 
     import zenoh
@@ -184,8 +182,7 @@ def run(cfg: TeacherConfig, stop: threading.Event) -> Teacher:
 
         def commit() -> bool:
             """Save the state with the decisions made since the last commit, then publish them."""
-            rows = [json.dumps({"v": messages.SCHEMA_VERSION, "kind": d.kind, **dataclasses.asdict(d)}) + "\n"
-                    for _, d in made]
+            rows = [messages.json_line(d) for _, d in made]
             if not journal.commit(teacher.state_dict(), rows):
                 return False
             for assignment, decision in made:

@@ -13,13 +13,13 @@ import logging
 import os
 import signal
 import subprocess
-import tempfile
+import threading
 from pathlib import Path
 
 import pytest
 import torch
 
-from common.checkpoint import DiskFaults, load_torch, save_torch
+from common.checkpoint import DiskFaults, load_torch, save_torch, write_atomic
 from common.journal import Journal
 from common.runlog import LineFile, RunLog
 from tests.conftest import wait_for
@@ -239,10 +239,33 @@ def test_journal_commits_nothing_on_a_full_disk_then_catches_up(disk, caplog):
 
 def stale_temp(path) -> Path:
     """What a SIGKILL in the middle of write_atomic(path) leaves: its temp file, named as write_atomic names it."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.write(fd, b"half")
-    os.close(fd)
-    return Path(tmp)
+    tmp = path.parent / f".{path.name}.{2**22 + 1}-{threading.get_ident()}.tmp"  # a pid no longer running
+    tmp.write_bytes(b"half")
+    return tmp
+
+
+def test_atomic_writes_from_two_threads_leave_one_whole_file_and_no_temp(tmp_path):
+    """The temp file is named per process and thread: concurrent writers of one path never share one."""
+    path = tmp_path / "sub" / "state.json"  # the folder is made on the first write
+    seen = []
+
+    def writer(tag: bytes) -> None:
+        for i in range(300):
+            write_atomic(path, tag * (1000 + i), sync=False)
+
+    def reader() -> None:
+        while any(t.is_alive() for t in threads):
+            if path.exists():
+                seen.append(path.read_bytes())
+
+    threads = [threading.Thread(target=writer, args=(tag,)) for tag in (b"a", b"b")]
+    for t in threads:
+        t.start()
+    reader()
+    for t in threads:
+        t.join()
+    assert seen and all(len(set(data)) == 1 and len(data) >= 1000 for data in seen), "a torn or mixed file was read"
+    assert sorted(p.name for p in path.parent.iterdir()) == ["state.json"]
 
 
 def test_a_journal_removes_the_temp_file_of_a_commit_cut_by_a_kill_and_only_its_own(tmp_path, caplog):
