@@ -161,13 +161,14 @@ def bench_teacher(
     table = Table(title=f"teacher over zenoh: {repeats} repeats of {episodes} episodes (at most {window} awaiting "
                         f"a decision) and of {delay_episodes} sent one at a time")
     for column in ("curriculum", "decisions/s (median, min-max)", "delay p50 / p99 (ms)",
-                   f"delay at window {window} p50 / p99 (ms)"):
+                   f"delay at window {window} p50 / p99 (ms)", "teacher CPU per decision, one at a time (ms)"):
         table.add_column(column, justify="left" if column == "curriculum" else "right")
     for r in results:
         table.add_row(r["curriculum"],
                       f"{r['decisions_per_s']:,.0f} ({r['decisions_per_s_min']:,.0f}-{r['decisions_per_s_max']:,.0f})",
                       f"{r['delay_ms_p50']:.2f} / {r['delay_ms_p99']:.2f}",
-                      f"{r['loaded_delay_ms_p50']:.2f} / {r['loaded_delay_ms_p99']:.2f}")
+                      f"{r['loaded_delay_ms_p50']:.2f} / {r['loaded_delay_ms_p99']:.2f}",
+                      f"{r['cpu_ms_per_decision']:.2f}")
     Console().print(table)
 
 

@@ -10,13 +10,17 @@ Two figures per curriculum and repeat:
 - throughput: N episodes sent with at most `window` awaiting their decision (the teacher sets
   the pace); decisions per second = N / (first send to last decision);
 - delay: one episode at a time (window 1), send to the arrival of its decision; median and
-  99th percentile.
+  99th percentile. Each of these decisions is committed alone, as in a training run with few
+  workers, so the teacher process's CPU time over them (Linux: /proc) per decision is what a
+  decision costs there.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import multiprocessing
+import os
 import tempfile
 import threading
 import time
@@ -82,6 +86,15 @@ class _Tracker:
                 raise TimeoutError(f"no decision within {timeout} s ({len(self.got)} of {len(self.sent)} back)")
 
 
+def _cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) a live process has used; NaN where /proc is not there."""
+    try:
+        fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()  # utime, stime: fields 14, 15
+    except OSError:
+        return math.nan
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _send(pub, tracker: _Tracker, worker: str, n: int, window: int, timeout: float, subtasks) -> None:
     tracker.reset(worker)
     payloads = [messages.encode(messages.Episode(
@@ -111,7 +124,7 @@ def _measure(curriculum: str, cfg: BenchTeacherConfig, session, endpoint: str, t
                 if time.monotonic() > deadline or not proc.is_alive():
                     raise RuntimeError(f"the {curriculum} teacher did not come up (exit code {proc.exitcode})")
                 time.sleep(0.2)
-            rates, delays, loaded = [], [], []
+            rates, delays, loaded, cpu = [], [], [], []
             for r in range(cfg.repeats + 1):  # repeat 0 warms the routes and the teacher up
                 worker = f"bench-{r}"
                 pub = session.declare_publisher(topics.episodes(run, worker))
@@ -122,9 +135,11 @@ def _measure(curriculum: str, cfg: BenchTeacherConfig, session, endpoint: str, t
                 worker = f"bench-delay-{r}"
                 pub.undeclare()
                 pub = session.declare_publisher(topics.episodes(run, worker))
+                before = _cpu_s(proc.pid)
                 _send(pub, tracker, worker, cfg.delay_episodes if r else 20, 1, cfg.timeout_s, ids)
                 if r:
                     delays.extend(np.subtract(tracker.got, tracker.sent).tolist())
+                    cpu.append((_cpu_s(proc.pid) - before) / len(tracker.got))
                 pub.undeclare()
         finally:
             proc.terminate()
@@ -143,6 +158,7 @@ def _measure(curriculum: str, cfg: BenchTeacherConfig, session, endpoint: str, t
         "delay_ms_p99": float(np.percentile(ms, 99)),
         "loaded_delay_ms_p50": float(np.percentile(loaded_ms, 50)),
         "loaded_delay_ms_p99": float(np.percentile(loaded_ms, 99)),
+        "cpu_ms_per_decision": 1000 * float(np.median(cpu)),
         "episodes": cfg.episodes * cfg.repeats,
         "delay_episodes": cfg.delay_episodes * cfg.repeats,
     }

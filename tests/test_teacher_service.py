@@ -449,15 +449,16 @@ def test_up_with_a_manual_curriculum_follows_its_pacing(procs, endpoint, tmp_pat
 @pytest.mark.integration
 @pytest.mark.timeout(120)
 def test_bench_teacher_prints_figures(procs):
-    p = procs.start("bench", "teacher", "--curriculum", "online", "--episodes", "200", "--delay-episodes", "30",
+    p = procs.start("bench", "teacher", "--curriculum", "online", "--episodes", "200", "--delay-episodes", "100",
                     "--repeats", "2", "--json", name="bench")
     assert p.wait(100) == 0, procs.log(p)
     rows = [json.loads(x) for x in procs.log(p).splitlines() if x.startswith("{")]
     assert [r["curriculum"] for r in rows] == ["online"]
     r = rows[0]
-    assert r["episodes"] == 400 and r["delay_episodes"] == 60
+    assert r["episodes"] == 400 and r["delay_episodes"] == 200
     assert 0 < r["decisions_per_s_min"] <= r["decisions_per_s"] <= r["decisions_per_s_max"]
     assert 0 < r["delay_ms_p50"] <= r["delay_ms_p99"] and 0 < r["loaded_delay_ms_p50"] <= r["loaded_delay_ms_p99"]
+    assert 0 < r["cpu_ms_per_decision"] < 50  # about 0.5 ms; /proc counts in 10 ms ticks, hence 100 a repeat
 
 
 def test_bench_teacher_refuses_a_bad_curriculum(procs):
