@@ -672,6 +672,47 @@ def sweep(
 
 
 @app.command()
+def progress(
+    out: Annotated[Path, typer.Argument(help="The --out folder of the suites.")],
+    suite: Annotated[list[str], typer.Option("--suite", help="SUITE=SEEDS, repeatable, in the order they run (e.g. trajectory=5).")],
+    scale: Annotated[float, typer.Option("--scale", help="The suites' --scale.")] = 1.0,
+    hours: Annotated[float, typer.Option("--hours", help="Throughput over the training of the last HOURS.")] = 24.0,
+    final_episodes: Annotated[int, typer.Option("--final-episodes", help="The suites' --final-episodes.")] = 500,
+    json_out: Annotated[bool, typer.Option("--json", help="One JSON object instead of text.")] = False,
+) -> None:
+    """How far a campaign of tscl experiment suites is: runs finished, frames to go, throughput and time left."""
+    import dataclasses
+    import json
+
+    from lab import progress as progress_lab
+
+    with _CliError():
+        suites = progress_lab.parse_suites(suite)
+        if not out.is_dir():
+            raise FileNotFoundError(f"no such folder {out}")
+        if not hours > 0:
+            raise ValueError(f"--hours must be > 0, got {hours}")
+        rows = progress_lab.suite_progress(out, suites, scale, final_episodes)
+        rate = progress_lab.throughput(out, hours)
+    left = sum(r.frames_total - r.frames_done for r in rows)
+    eta_h = left / rate["fps"] / 3600 if rate["fps"] else None
+    if json_out:
+        typer.echo(json.dumps({"suites": [dataclasses.asdict(r) for r in rows], "throughput": rate,
+                               "frames_left": left, "hours_left": eta_h}))
+        return
+    for r in rows:
+        shared = f", {r.shared} shared with an earlier suite" if r.shared else ""
+        typer.echo(f"{r.suite} ({r.seeds} seeds): {r.finished} of {r.runs} runs finished ({r.final_evaluated} finally "
+                   f"evaluated{shared}), {r.running} under way; {r.frames_done / 1e6:.1f}M of {r.frames_total / 1e6:.1f}M "
+                   f"frames trained")
+    typer.echo(f"all: {sum(r.frames_done for r in rows) / 1e6:.1f}M of {sum(r.frames_total for r in rows) / 1e6:.1f}M "
+               f"frames trained, {left / 1e6:.1f}M to go")
+    typer.echo(f"throughput: {rate['fps']:,.0f} frames/s over {rate['training_s'] / 3600:.2f} h of training in the last "
+               f"{hours:g} h ({rate['frames'] / 1e6:.1f}M frames)" +
+               (f"; at that rate {eta_h:.1f} h to go" if eta_h is not None else ""))
+
+
+@app.command()
 def plot(
     folder: Annotated[Path, typer.Argument(help="A folder written by tscl experiment (or one suite folder in it).")],
     policy: Annotated[str, typer.Option("--policy", help="Policy of the segments figure and the table: sampled or greedy.")] = "sampled",

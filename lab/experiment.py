@@ -244,7 +244,7 @@ def finished(run_dir: Path, budget: int) -> bool:
         frames = json.loads((run_dir / SUMMARY).read_text()).get("frames", 0)
     except (OSError, ValueError, AttributeError):
         return False
-    return (frames >= budget or _frames_so_far(run_dir) >= budget) and (last_evaluated(run_dir) or 0) >= budget
+    return (frames >= budget or frames_so_far(run_dir) >= budget) and (last_evaluated(run_dir) or 0) >= budget
 
 
 def final_evaluated(run_dir: Path, episodes: int) -> bool:
@@ -288,7 +288,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _frames_so_far(run_dir: Path) -> int:
+def frames_so_far(run_dir: Path) -> int:
     """Learner frames from the last line of learner_metrics.jsonl (0 if none yet)."""
     path = run_dir / "learner_metrics.jsonl"
     try:
@@ -474,7 +474,7 @@ def run(cfg: ExperimentConfig, stop: threading.Event) -> int:
             if active and time.monotonic() - last_status >= cfg.status_every_s:
                 last_status = time.monotonic()
                 log.info("%d to start, running: %s", len(todo), ", ".join(
-                    f"{rid} {_frames_so_far(cfg.suite_dir / rid):,}/{spec.frames:,}" for rid, (_, spec, _) in active.items()))
+                    f"{rid} {frames_so_far(cfg.suite_dir / rid):,}/{spec.frames:,}" for rid, (_, spec, _) in active.items()))
             stop.wait(0.5)
     finally:
         procs = {rid: proc for rid, (proc, _, _) in active.items()}

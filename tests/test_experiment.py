@@ -279,7 +279,7 @@ def test_a_run_stopped_then_killed_mid_way_ends_like_an_uncut_one(procs, tmp_pat
     run = tmp_path / "cut" / "trajectory" / "A-s0"
     p = procs.start("experiment", *args, "--out", str(tmp_path / "cut"), name="first")
     for frames, sig in ((4000, signal.SIGTERM), (12_000, signal.SIGKILL)):
-        wait_for(lambda: ex._frames_so_far(run) >= frames or p.poll() is not None, 150, what="some training")
+        wait_for(lambda: ex.frames_so_far(run) >= frames or p.poll() is not None, 150, what="some training")
         assert p.poll() is None, procs.log(p)
         if sig == signal.SIGTERM:
             assert procs.stop(p, sig, timeout=90) == 1 and "interrupted" in procs.log(p), procs.log(p)

@@ -1,0 +1,122 @@
+"""`tscl progress`: how far a campaign of `tscl experiment` suites is, and how fast it goes.
+
+For the suites named (each with its seeds, at one scale), under one `--out` folder: the runs
+planned, the distinct runs among them (the baseline and manual B are in several suites and are
+trained once: a later suite copies them, as `tscl experiment` does), those finished and
+finally evaluated, the frames trained and the frames still to train.
+
+Throughput is read from the learner rows (`learner_metrics.csv`: time and frames of every
+update) of every run under `--out`, over the last `--hours`: the frames gained between
+consecutive rows less than `GAP_S` apart, over the time at least one run was training (the
+union of those intervals). Hours between sessions, when nothing ran, count neither way, so the
+figure is the campaign's rate while it runs, with however many runs side by side it had.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from lab import experiment as ex
+
+GAP_S = 60.0
+"""Rows further apart than this are a stop (a session's end, a kill): the gap is not training time."""
+
+
+@dataclass(frozen=True)
+class SuiteProgress:
+    suite: str
+    seeds: int
+    runs: int
+    shared: int  # runs of an earlier suite in the list, copied once it has finished them
+    finished: int
+    final_evaluated: int
+    running: int  # not finished, some frames trained
+    frames_total: int  # of the runs trained here
+    frames_done: int
+
+
+def _run_key(spec) -> str:
+    record = ex.run_record(spec, {})
+    return json.dumps({k: record[k] for k in ex.SAME_RUN_KEYS if k != "options"}, sort_keys=True)
+
+
+def suite_progress(out: Path, suites: list[tuple[str, int]], scale: float, final_episodes: int = 500) -> list[SuiteProgress]:
+    """Progress of each (suite, seeds), in the order given (a run is trained by the first suite that has it)."""
+    seen: set[str] = set()
+    result = []
+    for suite, seeds in suites:
+        specs = ex.plan(suite, scale=scale, seeds=seeds)
+        shared = finished = evaluated = running = total = done = 0
+        for spec in specs:
+            run_dir = Path(out) / suite / spec.id
+            key = _run_key(spec)
+            is_done = ex.finished(run_dir, spec.frames)
+            finished += is_done
+            evaluated += is_done and ex.final_evaluated(run_dir, final_episodes)
+            if key in seen:
+                shared += 1
+                continue
+            seen.add(key)
+            trained = spec.frames if is_done else min(ex.frames_so_far(run_dir), spec.frames)
+            running += 0 < trained < spec.frames
+            total += spec.frames
+            done += trained
+        result.append(SuiteProgress(suite, seeds, len(specs), shared, finished, evaluated, running, total, done))
+    return result
+
+
+def _rows(path: Path, since: float) -> list[tuple[float, int]]:
+    """(time, frames) of a learner_metrics.csv's rows from `since` on (rows cut by a kill are skipped)."""
+    out = []
+    with path.open(newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, [])
+        if "time" not in header or "frames" not in header:
+            return []
+        t_col, f_col = header.index("time"), header.index("frames")
+        for row in reader:
+            try:
+                t, frames = float(row[t_col]), int(float(row[f_col]))
+            except (IndexError, ValueError):
+                continue
+            if t >= since:
+                out.append((t, frames))
+    return out
+
+
+def throughput(out: Path, hours: float, now: float | None = None) -> dict:
+    """Frames trained per second of training over the last `hours`, all runs under `out` together."""
+    now = time.time() if now is None else now
+    since = now - 3600 * hours
+    frames = 0
+    intervals = []
+    for path in Path(out).glob("*/*/learner_metrics.csv"):
+        if path.stat().st_mtime < since:
+            continue
+        rows = _rows(path, since)
+        for (t0, f0), (t1, f1) in zip(rows, rows[1:]):
+            if 0 < t1 - t0 <= GAP_S and f1 > f0:
+                frames += f1 - f0
+                intervals.append((t0, t1))
+    busy, end = 0.0, -float("inf")
+    for t0, t1 in sorted(intervals):  # the union's length
+        if t1 > end:
+            busy += t1 - max(t0, end)
+            end = t1
+    return {"frames": frames, "training_s": busy, "fps": frames / busy if busy else 0.0, "hours": hours}
+
+
+def parse_suites(items: list[str]) -> list[tuple[str, int]]:
+    """["trajectory=5", "teacher=5"] -> [("trajectory", 5), ("teacher", 5)]; ValueError naming a bad one."""
+    out = []
+    for item in items:
+        name, _, seeds = item.partition("=")
+        if name not in ex.SUITES or not seeds.isdigit() or int(seeds) < 1:
+            raise ValueError(f"--suite must be SUITE=SEEDS with SUITE one of {', '.join(ex.SUITES)} and SEEDS >= 1, "
+                             f"got {item!r}")
+        out.append((name, int(seeds)))
+    return out

@@ -1,0 +1,94 @@
+"""tscl progress on synthetic run folders: runs finished, shared runs counted once, frames to go, throughput."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import pytest
+from typer.testing import CliRunner
+
+from cli import app
+from lab import experiment as ex
+from lab import progress
+
+SCALE = 0.01  # 50K frames a run
+
+
+def finish(run, budget, final_episodes=500):
+    """What a run that trained its budget and was finally evaluated leaves."""
+    run.mkdir(parents=True, exist_ok=True)
+    (run / "summary.json").write_text(json.dumps({"frames": budget}))
+    (run / "eval.jsonl").write_text(json.dumps({"frames": budget + 40}) + "\n")
+    (run / "final_eval.json").write_text(json.dumps({"results": {"M3S3": {"greedy": {"episodes": final_episodes}}}}))
+
+
+def learner_rows(run, rows):
+    """learner_metrics.csv and .jsonl with (time, frames) rows, as the learner writes them."""
+    run.mkdir(parents=True, exist_ok=True)
+    with (run / "learner_metrics.csv").open("w") as f:
+        f.write("version,frames,time,charts/fps\n")
+        f.writelines(f"{i + 1},{fr},{t},0\n" for i, (t, fr) in enumerate(rows))
+        f.write("99,12")  # a row cut by a kill
+    (run / "learner_metrics.jsonl").write_text("".join(json.dumps({"frames": fr, "time": t}) + "\n" for t, fr in rows))
+
+
+def test_runs_shared_by_suites_are_counted_once_and_frames_left_add_up(tmp_path):
+    budget = ex.plan("trajectory", scale=SCALE, seeds=1)[0].frames
+    finish(tmp_path / "trajectory" / "baseline-s0", budget)
+    finish(tmp_path / "trajectory" / "A-s0", budget, final_episodes=100)  # not on the episodes asked for
+    learner_rows(tmp_path / "trajectory" / "B-s1", [(1.0, 10_000), (2.0, 20_000)])  # under way
+    rows = progress.suite_progress(tmp_path, [("trajectory", 2), ("teacher", 1)], SCALE)
+    traj, teacher = rows
+    assert (traj.runs, traj.shared, traj.finished, traj.final_evaluated, traj.running) == (8, 0, 2, 1, 1)
+    assert traj.frames_total == 8 * budget and traj.frames_done == 2 * budget + 20_000
+    # The teacher suite's baseline and manual B of seed 0 are the trajectory suite's: trained there, once.
+    assert (teacher.runs, teacher.shared, teacher.finished) == (6, 2, 0)
+    assert teacher.frames_total == 4 * budget and teacher.frames_done == 0
+
+
+def test_throughput_is_frames_over_the_time_some_run_was_training(tmp_path):
+    now = time.time()
+    one = [(now - 1000 + s, 1000 * s) for s in range(101)]  # 1,000 frames/s for 100 s
+    one += [(now - 300 + s, 200_000 + 1000 * s) for s in range(51)]  # after a stop of 10 minutes: 50 s more
+    two = [(now - 1000 + s, 500 * s) for s in range(101)]  # beside it, 500 frames/s
+    old = [(now - 30 * 3600 + s, 1000 * s) for s in range(101)]  # before the window
+    learner_rows(tmp_path / "trajectory" / "A-s0", one)
+    learner_rows(tmp_path / "trajectory" / "B-s0", two)
+    learner_rows(tmp_path / "trajectory" / "C-s0", old)
+    rate = progress.throughput(tmp_path, hours=24, now=now)
+    assert rate["training_s"] == pytest.approx(150, abs=1e-6)  # the gap and the old run count neither way
+    assert rate["frames"] == 100_000 + 50_000 + 50_000
+    assert rate["fps"] == pytest.approx(200_000 / 150)
+    assert progress.throughput(tmp_path, hours=0.1, now=now)["frames"] == 50_000  # the last 6 minutes only
+
+
+def test_tscl_progress_prints_runs_frames_and_time_left(tmp_path):
+    budget = ex.plan("ordering", scale=SCALE, seeds=1)[0].frames
+    finish(tmp_path / "ordering" / "baseline-s0", budget)
+    now = time.time()
+    learner_rows(tmp_path / "ordering" / "regular-s0", [(now - 100 + s, 100 * s) for s in range(101)])
+    result = CliRunner().invoke(app, ["progress", str(tmp_path), "--suite", "ordering=1", "--scale", str(SCALE)])
+    assert result.exit_code == 0, result.output
+    assert "ordering (1 seeds): 1 of 4 runs finished (1 finally evaluated), 1 under way" in result.output
+    assert f"{(3 * budget - 10_000) / 1e6:.1f}M to go" in result.output and "100 frames/s" in result.output
+    out = json.loads(CliRunner().invoke(app, ["progress", str(tmp_path), "--suite", "ordering=1", "--scale", str(SCALE),
+                                              "--json"]).output)
+    assert out["frames_left"] == 3 * budget - 10_000
+    assert out["hours_left"] == pytest.approx(out["frames_left"] / 100 / 3600)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--suite", "trajectory"], "--suite must be SUITE=SEEDS"),
+    (["--suite", "fig4=3"], "--suite must be SUITE=SEEDS"),
+    (["--suite", "teacher=0"], "--suite must be SUITE=SEEDS"),
+    (["--suite", "teacher=3", "--hours", "0"], "--hours must be > 0"),
+])
+def test_tscl_progress_bad_input_is_one_line_and_status_2(tmp_path, args, message):
+    result = CliRunner().invoke(app, ["progress", str(tmp_path), *args])
+    assert result.exit_code == 2 and message in result.output and "Traceback" not in result.output
+
+
+def test_tscl_progress_on_a_missing_folder(tmp_path):
+    result = CliRunner().invoke(app, ["progress", str(tmp_path / "nothing"), "--suite", "teacher=3"])
+    assert result.exit_code == 2 and "no such folder" in result.output
