@@ -13,6 +13,8 @@ Pure functions over numpy arrays; `lab/plots` reads the run folders and calls th
   level at any n >= 2 when the per-seed values are near normal.
 - `paired_test` (with `sign_test` as a distribution-free check) compares two conditions seed
   by seed: runs of one seed share the initial weights and the evaluation seeds.
+- `paired_equivalence` (TOST) tests that two conditions are equivalent within a margin, for the
+  paper's "comparable" and "matching" claims: a difference that is not significant is not one.
 - `holm` corrects the p-values of one table for the number of tests in it (Holm 1979).
 """
 
@@ -216,6 +218,12 @@ def diff_test(a, b, alpha: float = 0.05) -> DiffTest:
     return DiffTest(diff, diff - half, diff + half, t_two_sided_p(diff / se, df))
 
 
+def _paired_diffs(a: dict, b: dict) -> np.ndarray:
+    """a[s] - b[s] over the seeds both have finite values for, in seed order."""
+    seeds = sorted(s for s in a.keys() & b.keys() if math.isfinite(a[s]) and math.isfinite(b[s]))
+    return np.array([a[s] - b[s] for s in seeds], float)
+
+
 def paired_test(a: dict, b: dict, alpha: float = 0.05) -> DiffTest:
     """Paired t-test of a - b over the seeds both have ({seed: value}; Student 1908).
 
@@ -223,8 +231,7 @@ def paired_test(a: dict, b: dict, alpha: float = 0.05) -> DiffTest:
     removes the seed's own luck from the comparison; with at least two paired seeds. The
     interval excludes 0 exactly when p < alpha.
     """
-    seeds = sorted(s for s in a.keys() & b.keys() if math.isfinite(a[s]) and math.isfinite(b[s]))
-    d = np.array([a[s] - b[s] for s in seeds], float)
+    d = _paired_diffs(a, b)
     if len(d) < 2:
         return DiffTest(float(d.mean()) if len(d) else math.nan, math.nan, math.nan, math.nan)
     diff, se = float(d.mean()), float(d.std(ddof=1)) / math.sqrt(len(d))
@@ -232,6 +239,29 @@ def paired_test(a: dict, b: dict, alpha: float = 0.05) -> DiffTest:
         return DiffTest(diff, diff, diff, 1.0 if diff == 0.0 else 0.0)
     half = t_quantile(alpha, len(d) - 1) * se
     return DiffTest(diff, diff - half, diff + half, t_two_sided_p(diff / se, len(d) - 1))
+
+
+def paired_equivalence(a: dict, b: dict, margin: float, alpha: float = 0.05) -> DiffTest:
+    """Two one-sided paired t-tests (TOST; Schuirmann 1987) of |mean(a - b)| >= margin over paired seeds.
+
+    p < alpha says the two are equivalent within `margin`; the interval is the (1 - 2 alpha)
+    paired t interval, which lies inside (-margin, margin) exactly when p < alpha. A difference
+    that is not significant is not the same as equivalence: with few seeds this p stays high.
+    """
+    d = _paired_diffs(a, b)
+    if len(d) < 2:
+        return DiffTest(float(d.mean()) if len(d) else math.nan, math.nan, math.nan, math.nan)
+    diff, se, df = float(d.mean()), float(d.std(ddof=1)) / math.sqrt(len(d)), len(d) - 1
+    if se == 0.0:
+        return DiffTest(diff, diff, diff, 0.0 if abs(diff) < margin else 1.0)
+
+    def upper_tail(t: float) -> float:  # P(T >= t)
+        half = t_two_sided_p(t, df) / 2.0
+        return half if t > 0 else 1.0 - half
+
+    p = max(upper_tail((diff + margin) / se), upper_tail((margin - diff) / se))
+    half = t_quantile(2 * alpha, df) * se
+    return DiffTest(diff, diff - half, diff + half, p)
 
 
 def sign_test(a: dict, b: dict) -> float:

@@ -161,3 +161,28 @@ def test_sign_test_exact():
     assert stats.sign_test({i: 1.0 for i in range(5)}, {i: 0.0 for i in range(5)}) == pytest.approx(2 / 32)
     assert stats.sign_test({0: 1.0, 1: 0.0}, {0: 0.0, 1: 1.0}) == 1.0
     assert math.isnan(stats.sign_test({0: 1.0}, {0: 1.0}))  # only a tie
+
+
+def test_paired_equivalence_by_hand():
+    a, b = {0: 0.50, 1: 0.52, 2: 0.51}, {0: 0.50, 1: 0.50, 2: 0.50}
+    t = stats.paired_equivalence(a, b, margin=0.05)
+    # differences 0, 0.02, 0.01: mean 0.01, sd 0.01, se 0.0058; one-sided t = (0.01 + 0.05) / se and (0.05 - 0.01) / se
+    se = 0.01 / math.sqrt(3)
+    assert t.diff == pytest.approx(0.01) and t.lo == pytest.approx(0.01 - 2.920 * se, abs=1e-3)  # t_0.95 on 2 df
+    assert t.p == pytest.approx(stats.t_two_sided_p(0.04 / se, 2) / 2)  # the nearer margin decides
+    assert (t.p < 0.05) == (-0.05 < t.lo and t.hi < 0.05)
+    assert math.isnan(stats.paired_equivalence({0: 1.0}, {0: 1.0}, 0.05).p)
+
+
+def test_paired_equivalence_keeps_its_level_at_the_margin_and_finds_equal_conditions():
+    rng = np.random.default_rng(2)
+    found = {0.05: 0, 0.0: 0}
+    for true in found:
+        for _ in range(1000):
+            a = {s: float(rng.normal(0.3, 0.05)) for s in range(5)}
+            b = {s: a[s] - true + float(rng.normal(0, 0.02)) for s in range(5)}
+            found[true] += stats.paired_equivalence(a, b, margin=0.05).p < 0.05
+    assert found[0.05] <= 70, found  # a true difference of exactly the margin: equivalent at most ~5% of the time
+    assert found[0.0] >= 950, found  # no difference, small noise: equivalent nearly always
+    far = stats.paired_equivalence({s: 0.5 for s in range(5)}, {s: 0.3 + 0.01 * s for s in range(5)}, margin=0.05)
+    assert far.p > 0.99
