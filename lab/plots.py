@@ -31,6 +31,7 @@ import numpy as np
 
 from lab import stats
 from lab.experiment import FINAL_NAME
+from lab.findings import findings_markdown
 
 THRESHOLDS = (0.25, 0.5)
 SUBTASK_ORDER = ("M1S1", "M2S1", "M3S1", "M1S2", "M2S2", "M3S2", "M1S3", "M2S3", "M3S3")
@@ -230,7 +231,7 @@ def results_markdown(suite: dict, policy: str = "sampled") -> str:
               "difference is taken seed by seed: mean difference [95% paired t interval], the paired t-test's "
               "two-sided p, Holm's correction over this table, and an exact sign test's p as a check that assumes "
               "nothing about the differences' distribution (with n seeds it cannot go below 2 / 2^n).", ""]
-    return "\n".join(lines + _subtask_table(suite, policy, labels, planned))
+    return "\n".join(lines + findings_markdown(suite, metrics) + _subtask_table(suite, policy, labels, planned))
 
 
 def _subtask_table(suite: dict, policy: str, labels: dict, planned: set) -> list[str]:
@@ -264,16 +265,12 @@ def _differences(title: str, tests: dict, metrics: dict, labels: dict, keys: lis
                 cells.append("n/a (needs 2 seeds each)")
                 continue
             sign = "+" if t.diff >= 0 else ""
-            sign_p = f", sign p{_p(signs[name, key])}" if signs is not None and math.isfinite(signs[name, key]) else ""
+            sign_p = f", sign p{stats.p_text(signs[name, key])}" if signs is not None and math.isfinite(signs[name, key]) else ""
             cells.append(f"{sign}{_fmt(t.diff, frames)} [{_fmt(t.lo, frames)}, {_fmt(t.hi, frames)}], "
-                         f"p{_p(t.p)}, Holm p{_p(p_holm)}{sign_p}{' **significant**' if p_holm < 0.05 else ''}")
+                         f"p{stats.p_text(t.p)}, Holm p{stats.p_text(p_holm)}{sign_p}{' **significant**' if p_holm < 0.05 else ''}")
         lines.append(f"| {labels[name]} | " + " | ".join(cells) + " |")
     lines.append("")
     return lines
-
-
-def _p(p: float) -> str:
-    return "<0.001" if p < 0.001 else f"={p:.3f}"
 
 
 def _colors(suite: dict) -> dict[str, tuple]:

@@ -151,6 +151,11 @@ def holm(pvalues) -> list[float]:
     return out.tolist()
 
 
+def p_text(p: float) -> str:
+    """A p-value as tables print it after "p": "<0.001" or "=0.042"."""
+    return "<0.001" if p < 0.001 else f"={p:.3f}"
+
+
 def _betacf(a: float, b: float, x: float) -> float:
     """Continued fraction of the incomplete beta function, by the modified Lentz method."""
     tiny = 1e-300
