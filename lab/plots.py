@@ -177,7 +177,12 @@ def _frames_axis(ax, budget: int) -> None:
 
     ax.set_xlim(0, budget)
     ax.xaxis.set_major_locator(MaxNLocator(5))
-    ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: "0" if x == 0 else f"{x / 1e6:g}M" if x >= 1e6 else f"{x / 1e3:g}K"))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: _short_frames(x)))
+
+
+def _short_frames(x: float) -> str:
+    """250K, 1.5M: frame counts short enough for ticks and table cells."""
+    return "0" if x == 0 else f"{x / 1e6:g}M" if x >= 1e6 else f"{x / 1e3:g}K"
 
 
 def _est(e: stats.Estimate, frames: bool) -> str:
@@ -231,7 +236,8 @@ def results_markdown(suite: dict, policy: str = "sampled") -> str:
               "difference is taken seed by seed: mean difference [95% paired t interval], the paired t-test's "
               "two-sided p, Holm's correction over this table, and an exact sign test's p as a check that assumes "
               "nothing about the differences' distribution (with n seeds it cannot go below 2 / 2^n).", ""]
-    return "\n".join(lines + findings_markdown(suite, metrics) + _subtask_table(suite, policy, labels, planned))
+    return "\n".join(lines + findings_markdown(suite, metrics) + _subtask_table(suite, policy, labels, planned)
+                     + _choices_table(suite, labels, planned))
 
 
 def _subtask_table(suite: dict, policy: str, labels: dict, planned: set) -> list[str]:
@@ -248,6 +254,30 @@ def _subtask_table(suite: dict, policy: str, labels: dict, planned: set) -> list
             continue
         cells = [_est(stats.mean_ci([final_success(r, s, policy) for r in runs]), False) for s in subtasks]
         lines.append(f"| {labels[c['name']]} | {len(runs)} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
+def _choices_table(suite: dict, labels: dict, planned: set, periods: int = 4) -> list[str]:
+    """Each teacher's share of decisions per subtask, over `periods` equal parts of its lead and after the handover."""
+    teachers = [c for c in suite["conditions"] if is_teacher(c) and c["name"] in planned]
+    if not teachers:
+        return []
+    edges = np.linspace(0, suite["budget"], SHARE_BINS + 1)
+    lines = ["## The teachers' choices", "",
+             "Share of each teacher's decisions per subtask (all its runs' decisions together), in equal parts of the "
+             "frames before it hands over to the target, then after.", "",
+             "| teacher | frames | decisions | " + " | ".join(SUBTASK_ORDER) + " |", "|---|---|---|" + "---|" * len(SUBTASK_ORDER)]
+    for c in teachers:
+        counts = sum((r["decision_counts"] for r in suite["runs"] if r["condition"] == c["name"]),
+                     np.zeros((len(SUBTASK_ORDER), SHARE_BINS), np.int64))
+        handover = _handover(suite, c["name"]) or suite["budget"]
+        cuts = [int(round(handover * k / periods / suite["budget"] * SHARE_BINS)) for k in range(periods + 1)]
+        spans = list(zip(cuts, cuts[1:])) + ([(cuts[-1], SHARE_BINS)] if cuts[-1] < SHARE_BINS else [])
+        for lo, hi in spans:
+            n = counts[:, lo:hi].sum(axis=1)
+            shares = n / n.sum() if n.sum() else np.full(len(n), math.nan)
+            lines.append(f"| {labels[c['name']]} | {_short_frames(edges[lo])}-{_short_frames(edges[hi])} | {int(n.sum()):,} | "
+                         + " | ".join("-" if not math.isfinite(x) else f"{x:.0%}" for x in shares) + " |")
     return lines + [""]
 
 

@@ -72,7 +72,7 @@ def test_teacher_suite_writes_curves_choices_and_a_table(tmp_path):
     table = (suite_dir / "teacher_results.md").read_text()
     means, diffs = table.split("## Differences")
     rows = {line.split("|")[1].strip(): line for line in means.splitlines() if line.startswith("| ")}
-    diff_rows = {line.split("|")[1].strip(): line for line in diffs.splitlines() if line.startswith("| ")}
+    diff_rows = {line.split("|")[1].strip(): line for line in diffs.split("\n## ")[0].splitlines() if line.startswith("| ")}
     # The curves that rise much earlier than the baseline differ significantly in AUC; the equal one does not.
     assert "significant" in diff_rows["manual B"] and "significant" in diff_rows["sampling"]
     assert "significant" not in diff_rows["online"]
@@ -104,6 +104,11 @@ def test_teacher_choices_are_summarised_to_a_small_file_that_a_clone_plots_from(
     for a, b in zip(suite["runs"], clone["runs"]):
         assert (a["decision_counts"] is None and b["decision_counts"] is None) or (a["decision_counts"] == b["decision_counts"]).all()
     assert plots.plot_teacher(clone, tmp_path / "from-shares.png").read_bytes() == figure
+    # The same choices as a table: per period of the lead, then after the handover (target only).
+    table = plots.results_markdown(clone).split("## The teachers' choices")[1]
+    rows = [line.split(" | ") for line in table.splitlines() if line.startswith("| online |")]
+    assert len(rows) == 5 and sum(int(r[2].replace(",", "")) for r in rows) == 2 * 300
+    assert rows[-1][-1] == "100% |" and all(r[3] != "0%" for r in rows[:-1])  # M1S1 in every period of the lead
 
 
 def test_metrics_of_a_run_follow_its_curve():
