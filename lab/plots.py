@@ -257,6 +257,12 @@ def _subtask_table(suite: dict, policy: str, labels: dict, planned: set) -> list
     return lines + [""]
 
 
+def _condition_counts(suite: dict, name: str) -> np.ndarray:
+    """decision_counts of every run of condition `name`, added up."""
+    return sum((r["decision_counts"] for r in suite["runs"] if r["condition"] == name),
+               np.zeros((len(SUBTASK_ORDER), SHARE_BINS), np.int64))
+
+
 def _choices_table(suite: dict, labels: dict, planned: set, periods: int = 4) -> list[str]:
     """Each teacher's share of decisions per subtask, over `periods` equal parts of its lead and after the handover."""
     teachers = [c for c in suite["conditions"] if is_teacher(c) and c["name"] in planned]
@@ -268,8 +274,7 @@ def _choices_table(suite: dict, labels: dict, planned: set, periods: int = 4) ->
              "frames before it hands over to the target, then after.", "",
              "| teacher | frames | decisions | " + " | ".join(SUBTASK_ORDER) + " |", "|---|---|---|" + "---|" * len(SUBTASK_ORDER)]
     for c in teachers:
-        counts = sum((r["decision_counts"] for r in suite["runs"] if r["condition"] == c["name"]),
-                     np.zeros((len(SUBTASK_ORDER), SHARE_BINS), np.int64))
+        counts = _condition_counts(suite, c["name"])
         handover = _handover(suite, c["name"]) or suite["budget"]
         cuts = [int(round(handover * k / periods / suite["budget"] * SHARE_BINS)) for k in range(periods + 1)]
         spans = list(zip(cuts, cuts[1:])) + ([(cuts[-1], SHARE_BINS)] if cuts[-1] < SHARE_BINS else [])
@@ -442,8 +447,7 @@ def plot_teacher(suite: dict, path: Path) -> Path | None:
         return None
     fig, axes = plt.subplots(len(teachers), 1, figsize=(10, 2.6 * len(teachers)), squeeze=False)
     for ax, c in zip(axes[:, 0], teachers):
-        counts = sum((r["decision_counts"] for r in suite["runs"] if r["condition"] == c["name"]),
-                     np.zeros((len(SUBTASK_ORDER), SHARE_BINS), np.int64))
+        counts = _condition_counts(suite, c["name"])
         share = counts / np.maximum(counts.sum(axis=0, keepdims=True), 1)
         im = ax.imshow(share, aspect="auto", origin="lower", cmap="viridis", vmin=0, vmax=1,
                        extent=(0, suite["budget"], -0.5, len(SUBTASK_ORDER) - 0.5), interpolation="nearest")
