@@ -15,9 +15,10 @@ it) and writes, next to suite.json:
 - `<suite>_results.md`: final success, AUC, frames to 25% and 50% success and the final
   checkpoint's success (final_eval.json, many more episodes) with 95% intervals, the
   differences from the baseline (Welch's t-test, paired by seed, Holm's correction; lab.stats),
-  and the final checkpoint's success on every subtask (what each curriculum learnt on the way).
+  the paper's findings tested one by one (lab.findings), the final checkpoint's success on every
+  subtask (what each curriculum learnt on the way) and, for teachers, their choices over time.
 
-The statistics are those of `lab.stats`; this module reads files and draws.
+The statistics are those of `lab.stats` and `lab.findings`; this module reads files and draws.
 """
 
 from __future__ import annotations
