@@ -620,10 +620,10 @@ def evaluate(
 
 @app.command()
 def experiment(
-    suite: Annotated[str, typer.Argument(help="trajectory, pacing, ordering or teacher (paper figs. 4-7).")],
+    suite: Annotated[list[str], typer.Argument(help="trajectory, pacing, ordering or teacher (paper figs. 4-7), or SUITE=SEEDS; several run one after the other.")],
     out: Annotated[Path, typer.Option("--out", help="Folder of the suites; runs go to OUT/SUITE/CONDITION-sSEED/.")] = Path("experiments"),
     scale: Annotated[float, typer.Option("--scale", help="Multiplies every frame count (budget 5M, pacing, teacher frames).")] = 1.0,
-    seeds: Annotated[int, typer.Option("--seeds", help="Seeds per condition.")] = 3,
+    seeds: Annotated[int, typer.Option("--seeds", help="Seeds per condition (of each SUITE given without =SEEDS).")] = 3,
     first_seed: Annotated[int, typer.Option("--first-seed", help="First seed (add seeds to a finished suite).")] = 0,
     jobs: Annotated[int, typer.Option("--jobs", help="Runs side by side, each a tscl up with its own router port.")] = 1,
     only: Annotated[Optional[list[str]], typer.Option("--only", help="Run only this condition (repeatable), e.g. baseline, B.")] = None,
@@ -636,16 +636,17 @@ def experiment(
     reuse: Annotated[bool, typer.Option("--reuse/--no-reuse", help="Copy a finished identical run of another suite in OUT (the baseline, manual B) instead of training it again.")] = True,
     config: ConfigOpt = None,
 ):
-    """Run one of the paper's comparisons over seeds (resumable: run it again to continue), then plot it."""
+    """Run the paper's comparisons over seeds, one suite after the other (resumable: run it again to continue), and plot each."""
     from lab import experiment as experiment_service
 
     with _CliError():
-        cfg = experiment_service.ExperimentConfig(
-            suite=suite, out=str(out), scale=scale, seeds=seeds, first_seed=first_seed, jobs=jobs, only=tuple(only or ()),
+        cfgs = [experiment_service.ExperimentConfig(
+            suite=name, out=str(out), scale=scale, seeds=n, first_seed=first_seed, jobs=jobs, only=tuple(only or ()),
             workers=workers, envs_per_worker=envs_per_worker, mode=mode, eval_episodes=eval_episodes,
             final_episodes=final_episodes, config=_str(config), plot=plot, reuse=reuse)
+            for name, n in experiment_service.parse_suites(suite, default_seeds=seeds)]
     with _CliError():
-        raise typer.Exit(experiment_service.main(cfg))
+        raise typer.Exit(experiment_service.main(cfgs))
 
 
 @app.command()
@@ -684,10 +685,11 @@ def progress(
     import dataclasses
     import json
 
+    from lab import experiment as experiment_lab
     from lab import progress as progress_lab
 
     with _CliError():
-        suites = progress_lab.parse_suites(suite)
+        suites = experiment_lab.parse_suites(suite)
         if not out.is_dir():
             raise FileNotFoundError(f"no such folder {out}")
         if not hours > 0:
@@ -702,7 +704,7 @@ def progress(
         return
     for r in rows:
         shared = f", {r.shared} shared with an earlier suite" if r.shared else ""
-        typer.echo(f"{r.suite} ({r.seeds} seeds): {r.finished} of {r.runs} runs finished ({r.final_evaluated} finally "
+        typer.echo(f"{r.suite} ({r.seeds} seed{'s' * (r.seeds != 1)}): {r.finished} of {r.runs} runs finished ({r.final_evaluated} finally "
                    f"evaluated{shared}), {r.running} under way; {r.frames_done / 1e6:.1f}M of {r.frames_total / 1e6:.1f}M "
                    f"frames trained")
     typer.echo(f"all: {sum(r.frames_done for r in rows) / 1e6:.1f}M of {sum(r.frames_total for r in rows) / 1e6:.1f}M "

@@ -30,6 +30,8 @@ evaluated on `final_episodes` held-out episodes of every subtask, greedy and sam
 (`final_eval.json`: the target on many more episodes than the curve's points, and what the
 curriculum learnt on the way), in a child process under SCHED_IDLE while runs train and at
 normal priority once none does.
+Several suites in one command (`tscl experiment trajectory=5 teacher=5 pacing=3 ordering=3`)
+run one after the other, so that a campaign is one resumable command.
 A run that a suite in the same `out` already finished with
 the same curriculum, seed, budget and options (the baseline is in all four suites, manual B at
 the default pacing too) is copied from there, not trained again. When every run is done the
@@ -123,6 +125,23 @@ class RunSpec:
             segments.append((len(order) * p, self.frames, DEFAULT_GRID.target))
         last = max((k for k, s in enumerate(order) if s != DEFAULT_GRID.target), default=-1)
         return segments, min((last + 1) * p, self.frames)
+
+
+def parse_suites(items: list[str], default_seeds: int | None = None) -> list[tuple[str, int]]:
+    """["trajectory=5", "teacher"] -> [("trajectory", 5), ("teacher", default_seeds)]; ValueError naming a bad one.
+
+    Without a default every item needs its "=SEEDS".
+    """
+    out = []
+    for item in items:
+        name, eq, seeds = item.partition("=")
+        if not eq and default_seeds is not None:
+            seeds = str(default_seeds)
+        if name not in SUITES or not seeds.isdigit() or int(seeds) < 1:
+            form = "SUITE=SEEDS" if default_seeds is None else "SUITE or SUITE=SEEDS"
+            raise ValueError(f"suite must be {form} with SUITE one of {', '.join(SUITES)} and SEEDS >= 1, got {item!r}")
+        out.append((name, int(seeds)))
+    return out
 
 
 def _scaled(x: int, scale: float) -> int:
@@ -504,8 +523,20 @@ def run(cfg: ExperimentConfig, stop: threading.Event) -> int:
     return 1 if failed else 0
 
 
-def main(cfg: ExperimentConfig) -> int:
+def main(cfgs: list[ExperimentConfig]) -> int:
+    """Run the suites one after the other (a campaign in one command); 0 when every run of every one is done.
+
+    A suite with failed runs does not stop the next one (its shared runs are then trained
+    there); a stop (SIGTERM, Ctrl-C) ends the whole command, and the same command resumes it.
+    """
     from common.lifecycle import setup_process
 
     stop = setup_process("experiment", threads=1)
-    return run(cfg, stop)
+    if len(cfgs) > 1:
+        log.info("campaign: %s, in this order", ", ".join(f"{c.suite} ({c.seeds} seed{'s' * (c.seeds != 1)})" for c in cfgs))
+    status = 0
+    for cfg in cfgs:
+        status = max(status, run(cfg, stop))
+        if stop.is_set():
+            return 1
+    return status

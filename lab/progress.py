@@ -108,15 +108,3 @@ def throughput(out: Path, hours: float, now: float | None = None) -> dict:
             busy += t1 - max(t0, end)
             end = t1
     return {"frames": frames, "training_s": busy, "fps": frames / busy if busy else 0.0, "hours": hours}
-
-
-def parse_suites(items: list[str]) -> list[tuple[str, int]]:
-    """["trajectory=5", "teacher=5"] -> [("trajectory", 5), ("teacher", 5)]; ValueError naming a bad one."""
-    out = []
-    for item in items:
-        name, _, seeds = item.partition("=")
-        if name not in ex.SUITES or not seeds.isdigit() or int(seeds) < 1:
-            raise ValueError(f"--suite must be SUITE=SEEDS with SUITE one of {', '.join(ex.SUITES)} and SEEDS >= 1, "
-                             f"got {item!r}")
-        out.append((name, int(seeds)))
-    return out

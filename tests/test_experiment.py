@@ -218,7 +218,10 @@ def test_runs_differing_in_seed_frames_curriculum_or_options_are_not_the_same_ru
 
 
 @pytest.mark.parametrize("args, message", [
-    (["nope"], "suite must be one of"),
+    (["nope"], "SUITE one of trajectory, pacing, ordering, teacher"),
+    (["trajectory=x"], "suite must be SUITE or SUITE=SEEDS"),
+    (["trajectory=5", "teacher=0"], "got 'teacher=0'"),
+    (["trajectory", "pacing", "--only", "B"], "B not in suite pacing"),  # every suite is checked before any runs
     (["pacing", "--jobs", "0"], "--jobs must be >= 1"),
     (["pacing", "--scale", "0"], "--scale must be > 0"),
     (["pacing", "--only", "X"], "X not in suite pacing"),
@@ -308,6 +311,21 @@ def test_a_run_stopped_then_killed_mid_way_ends_like_an_uncut_one(procs, tmp_pat
     decisions = [json.loads(line) for line in (run / "teacher_decisions.jsonl").read_text().splitlines()]
     a = ["M1S1", "M2S1", "M3S1", "M3S2", "M3S3"]  # 2,000 frames each, then the target
     assert decisions and all(d["subtask"] == a[min(d["frames"] // 2000, 4)] for d in decisions), decisions
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(240)
+def test_suites_given_together_run_in_order_and_share_their_runs(procs, tmp_path):
+    out = tmp_path / "exp"
+    p = procs.start("experiment", "ordering=1", "trajectory", "--out", str(out), *TINY, "--only", "baseline", "--no-plot",
+                    name="campaign")
+    assert p.wait(200) == 0, procs.log(p)
+    log = procs.log(p)
+    assert "campaign: ordering (1 seed), trajectory (1 seed), in this order" in log
+    assert log.index("suite ordering:") < log.index("suite trajectory:")
+    copied = out / "trajectory" / "baseline-s0"
+    assert json.loads((copied / "experiment.json").read_text())["copied_from"] == "ordering/baseline-s0"
+    assert ex.finished(copied, 5000) and ex.final_evaluated(copied, 3) and log.count("started baseline-s0") == 1
 
 
 def test_a_run_started_afresh_does_not_append_to_an_earlier_attempt(tmp_path):

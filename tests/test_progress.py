@@ -70,7 +70,7 @@ def test_tscl_progress_prints_runs_frames_and_time_left(tmp_path):
     learner_rows(tmp_path / "ordering" / "regular-s0", [(now - 100 + s, 100 * s) for s in range(101)])
     result = CliRunner().invoke(app, ["progress", str(tmp_path), "--suite", "ordering=1", "--scale", str(SCALE)])
     assert result.exit_code == 0, result.output
-    assert "ordering (1 seeds): 1 of 4 runs finished (1 finally evaluated), 1 under way" in result.output
+    assert "ordering (1 seed): 1 of 4 runs finished (1 finally evaluated), 1 under way" in result.output
     assert f"{(3 * budget - 10_000) / 1e6:.1f}M to go" in result.output and "100 frames/s" in result.output
     out = json.loads(CliRunner().invoke(app, ["progress", str(tmp_path), "--suite", "ordering=1", "--scale", str(SCALE),
                                               "--json"]).output)
@@ -79,9 +79,9 @@ def test_tscl_progress_prints_runs_frames_and_time_left(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--suite", "trajectory"], "--suite must be SUITE=SEEDS"),
-    (["--suite", "fig4=3"], "--suite must be SUITE=SEEDS"),
-    (["--suite", "teacher=0"], "--suite must be SUITE=SEEDS"),
+    (["--suite", "trajectory"], "suite must be SUITE=SEEDS"),
+    (["--suite", "fig4=3"], "suite must be SUITE=SEEDS"),
+    (["--suite", "teacher=0"], "suite must be SUITE=SEEDS"),
     (["--suite", "teacher=3", "--hours", "0"], "--hours must be > 0"),
 ])
 def test_tscl_progress_bad_input_is_one_line_and_status_2(tmp_path, args, message):
