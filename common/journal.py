@@ -16,9 +16,8 @@ saved, the log append failed) go into the next commit, which appends them first.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import json
+from pathlib import Path
 
 from common.checkpoint import DiskFaults, load_json, remove_stale_temps, write_atomic
 from common.runlog import LineFile

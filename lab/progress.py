@@ -88,6 +88,13 @@ def _rows(path: Path, since: float) -> list[tuple[float, int]]:
     return out
 
 
+def _copied(run_dir: Path) -> bool:
+    try:
+        return "copied_from" in json.loads((run_dir / ex.SPEC_NAME).read_text())
+    except (OSError, ValueError, TypeError):
+        return False
+
+
 def throughput(out: Path, hours: float, now: float | None = None) -> dict:
     """Frames trained per second of training over the last `hours`, all runs under `out` together."""
     now = time.time() if now is None else now
@@ -95,8 +102,8 @@ def throughput(out: Path, hours: float, now: float | None = None) -> dict:
     frames = 0
     intervals = []
     for path in Path(out).glob("*/*/learner_metrics.csv"):
-        if path.stat().st_mtime < since:
-            continue
+        if path.stat().st_mtime < since or _copied(path.parent):
+            continue  # a copy of another suite's run holds that run's rows: counted once, there
         rows = _rows(path, since)
         for (t0, f0), (t1, f1) in zip(rows, rows[1:]):
             if 0 < t1 - t0 <= GAP_S and f1 > f0:

@@ -56,6 +56,8 @@ def test_throughput_is_frames_over_the_time_some_run_was_training(tmp_path):
     learner_rows(tmp_path / "trajectory" / "A-s0", one)
     learner_rows(tmp_path / "trajectory" / "B-s0", two)
     learner_rows(tmp_path / "trajectory" / "C-s0", old)
+    learner_rows(tmp_path / "ordering" / "regular-s0", two)  # a copy of trajectory B-s0: not counted again
+    (tmp_path / "ordering" / "regular-s0" / "experiment.json").write_text(json.dumps({"copied_from": "trajectory/B-s0"}))
     rate = progress.throughput(tmp_path, hours=24, now=now)
     assert rate["training_s"] == pytest.approx(150, abs=1e-6)  # the gap and the old run count neither way
     assert rate["frames"] == 100_000 + 50_000 + 50_000
