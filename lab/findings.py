@@ -16,7 +16,7 @@ initial weights and the evaluation seeds):
 Verdicts: *reproduced* (significant in the paper's direction; equivalent for a match),
 *opposite* (significant the other way; for a match, a significant difference), *not
 reproduced* (no significant difference where the paper has one), *inconclusive* (a match
-neither shown nor refuted), and *not yet* while fewer than `MIN_SEEDS` seeds are paired.
+neither shown nor refuted), and *not yet* while fewer than `stats.MIN_SEEDS` (3) seeds are paired.
 """
 
 from __future__ import annotations
@@ -28,8 +28,6 @@ from lab import stats
 
 MARGIN = 0.05
 """Equivalence margin for "matches": 0.05 of mean success (AUC), or of final success."""
-MIN_SEEDS = 3
-"""Paired seeds a verdict needs: with two, one seed's luck decides."""
 ALPHA = 0.05
 
 
@@ -98,8 +96,8 @@ def verdicts(suite: str, metrics: dict, key: str) -> list[dict]:
 
 def _verdict(claim: Claim, comps: list[dict]) -> str:
     n = min(c["n"] for c in comps)
-    if n < MIN_SEEDS:
-        return f"not yet ({_seeds(n)} paired; a verdict needs {MIN_SEEDS})"
+    if n < stats.MIN_SEEDS:
+        return f"not yet ({_seeds(n)} paired; a verdict needs {stats.MIN_SEEDS})"
     differs = [c for c in comps if c["diff_holm"] < ALPHA]
     if claim.kind == "better":
         if any(c["diff"].diff < 0 for c in differs):
@@ -133,7 +131,7 @@ def findings_markdown(suite: dict, metrics: dict) -> list[str]:
     lines = ["## The paper's findings", "",
              "Each claim of the paper tested on this suite's finished runs, paired by seed: the mean difference "
              "[95% paired t interval] and its Holm-corrected p (over all the tests of this section); a claim that two "
-             f"conditions match is an equivalence test (TOST) within ±{MARGIN}. Verdicts need {MIN_SEEDS} paired seeds.", ""]
+             f"conditions match is an equivalence test (TOST) within ±{MARGIN}. Verdicts need {stats.MIN_SEEDS} paired seeds.", ""]
     for key, title in (("auc", "AUC (mean success over the budget)"), ("checkpoint", "final checkpoint success")):
         lines += [f"On the {title}:", "", "| the paper says | tests | verdict |", "|---|---|---|"]
         for r in verdicts(suite["suite"], metrics, key):

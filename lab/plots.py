@@ -221,7 +221,8 @@ def results_markdown(suite: dict, policy: str = "sampled") -> str:
     lines += _differences(f"## Differences from {labels[base]}", welch, metrics, labels, keys)
     lines += ["Difference of means over seeds [95% Welch interval], the two-sided p-value of Welch's t-test, "
               "and the same after Holm's correction over the "
-              f"{sum(math.isfinite(t.p) for t in welch.values())} tests of this table; significant: Holm p < 0.05. "
+              f"{sum(math.isfinite(t.p) for t in welch.values())} tests of this table; significant: Holm p < 0.05, with at "
+              f"least {stats.MIN_SEEDS} seeds per condition. "
               "(A bootstrap test is not used: with 3 seeds it rejects a true null about 1 time in 5.) "
               "Frames to a threshold: first crossing, linearly interpolated "
               "between evaluations; a seed that never reaches it counts as the budget (a lower bound).", ""]
@@ -303,7 +304,7 @@ def _differences(title: str, tests: dict, metrics: dict, labels: dict, keys: lis
             sign = "+" if t.diff >= 0 else ""
             sign_p = f", sign p{stats.p_text(signs[name, key])}" if signs is not None and math.isfinite(signs[name, key]) else ""
             cells.append(f"{sign}{_fmt(t.diff, frames)} [{_fmt(t.lo, frames)}, {_fmt(t.hi, frames)}], "
-                         f"p{stats.p_text(t.p)}, Holm p{stats.p_text(p_holm)}{sign_p}{' **significant**' if p_holm < 0.05 else ''}")
+                         f"p{stats.p_text(t.p)}, Holm p{stats.p_text(p_holm)}{sign_p}{' **significant**' if t.significant(p=p_holm) else ''}")
         lines.append(f"| {labels[name]} | " + " | ".join(cells) + " |")
     lines.append("")
     return lines

@@ -121,17 +121,26 @@ def frames_to_threshold(frames, values, threshold: float) -> float:
     return float(f0 + (threshold - v0) / (v1 - v0) * (f1 - f0))
 
 
+MIN_SEEDS = 3
+"""Seeds per condition (or pairs) below which no difference is called significant: with two,
+values on a grid of 1/episodes often differ by exactly the same amount on both seeds, a zero
+variance that makes any t-test's p zero."""
+
+
 @dataclass(frozen=True)
 class DiffTest:
-    """mean(a) - mean(b), its 95% Welch interval and Welch's two-sided p-value."""
+    """A difference of means, its interval and p-value (see the test that made it), over `n` seeds
+    (the smaller group's, or the pairs)."""
 
     diff: float
     lo: float
     hi: float
     p: float
+    n: int = 0
 
-    def significant(self, alpha: float = 0.05) -> bool:
-        return self.p < alpha
+    def significant(self, alpha: float = 0.05, p: float | None = None) -> bool:
+        """p (this test's, or a corrected one) below alpha, on at least MIN_SEEDS seeds."""
+        return (self.p if p is None else p) < alpha and self.n >= MIN_SEEDS
 
 
 def holm(pvalues) -> list[float]:
@@ -212,15 +221,16 @@ def diff_test(a, b, alpha: float = 0.05) -> DiffTest:
     a, b = np.asarray(a, float), np.asarray(b, float)
     a, b = a[np.isfinite(a)], b[np.isfinite(b)]
     diff = float(a.mean() - b.mean()) if len(a) and len(b) else math.nan
-    if len(a) < 2 or len(b) < 2:
-        return DiffTest(diff, math.nan, math.nan, math.nan)
+    n = min(len(a), len(b))
+    if n < 2:
+        return DiffTest(diff, math.nan, math.nan, math.nan, n)
     va, vb = np.var(a, ddof=1) / len(a), np.var(b, ddof=1) / len(b)
     if va + vb == 0.0:  # no spread in either condition: only equal means are compatible
-        return DiffTest(diff, diff, diff, 1.0 if diff == 0.0 else 0.0)
+        return DiffTest(diff, diff, diff, 1.0 if diff == 0.0 else 0.0, n)
     df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
     se = math.sqrt(va + vb)
     half = t_quantile(alpha, df) * se
-    return DiffTest(diff, diff - half, diff + half, t_two_sided_p(diff / se, df))
+    return DiffTest(diff, diff - half, diff + half, t_two_sided_p(diff / se, df), n)
 
 
 def _paired_diffs(a: dict, b: dict) -> np.ndarray:
@@ -238,12 +248,12 @@ def paired_test(a: dict, b: dict, alpha: float = 0.05) -> DiffTest:
     """
     d = _paired_diffs(a, b)
     if len(d) < 2:
-        return DiffTest(float(d.mean()) if len(d) else math.nan, math.nan, math.nan, math.nan)
+        return DiffTest(float(d.mean()) if len(d) else math.nan, math.nan, math.nan, math.nan, len(d))
     diff, se = float(d.mean()), float(d.std(ddof=1)) / math.sqrt(len(d))
     if se == 0.0:
-        return DiffTest(diff, diff, diff, 1.0 if diff == 0.0 else 0.0)
+        return DiffTest(diff, diff, diff, 1.0 if diff == 0.0 else 0.0, len(d))
     half = t_quantile(alpha, len(d) - 1) * se
-    return DiffTest(diff, diff - half, diff + half, t_two_sided_p(diff / se, len(d) - 1))
+    return DiffTest(diff, diff - half, diff + half, t_two_sided_p(diff / se, len(d) - 1), len(d))
 
 
 def paired_equivalence(a: dict, b: dict, margin: float, alpha: float = 0.05) -> DiffTest:
@@ -255,10 +265,10 @@ def paired_equivalence(a: dict, b: dict, margin: float, alpha: float = 0.05) -> 
     """
     d = _paired_diffs(a, b)
     if len(d) < 2:
-        return DiffTest(float(d.mean()) if len(d) else math.nan, math.nan, math.nan, math.nan)
+        return DiffTest(float(d.mean()) if len(d) else math.nan, math.nan, math.nan, math.nan, len(d))
     diff, se, df = float(d.mean()), float(d.std(ddof=1)) / math.sqrt(len(d)), len(d) - 1
     if se == 0.0:
-        return DiffTest(diff, diff, diff, 0.0 if abs(diff) < margin else 1.0)
+        return DiffTest(diff, diff, diff, 0.0 if abs(diff) < margin else 1.0, len(d))
 
     def upper_tail(t: float) -> float:  # P(T >= t)
         half = t_two_sided_p(t, df) / 2.0
@@ -266,7 +276,7 @@ def paired_equivalence(a: dict, b: dict, margin: float, alpha: float = 0.05) -> 
 
     p = max(upper_tail((diff + margin) / se), upper_tail((margin - diff) / se))
     half = t_quantile(2 * alpha, df) * se
-    return DiffTest(diff, diff - half, diff + half, p)
+    return DiffTest(diff, diff - half, diff + half, p, len(d))
 
 
 def sign_test(a: dict, b: dict) -> float:

@@ -186,3 +186,13 @@ def test_paired_equivalence_keeps_its_level_at_the_margin_and_finds_equal_condit
     assert found[0.0] >= 950, found  # no difference, small noise: equivalent nearly always
     far = stats.paired_equivalence({s: 0.5 for s in range(5)}, {s: 0.3 + 0.01 * s for s in range(5)}, margin=0.05)
     assert far.p > 0.99
+
+
+def test_two_seeds_differing_by_the_same_amount_are_not_called_significant():
+    # Success rates on 100 episodes are multiples of 0.01: two seeds can differ by exactly 0.04
+    # each, no spread, p = 0; with fewer than MIN_SEEDS seeds that is no evidence.
+    t = stats.paired_test({0: 0.30, 1: 0.35}, {0: 0.26, 1: 0.31})
+    assert t.p == 0.0 and t.n == 2 and not t.significant()
+    three = stats.paired_test({0: 0.30, 1: 0.35, 2: 0.33}, {0: 0.26, 1: 0.31, 2: 0.29})
+    assert three.n == 3 and three.significant()
+    assert stats.diff_test([0.3, 0.3], [0.2, 0.2]).n == 2 and not stats.diff_test([0.3, 0.3], [0.2, 0.2]).significant()
