@@ -68,11 +68,6 @@ def _by_seed(metrics: dict, condition: str, key: str) -> dict:
     return dict(zip(m.get("seed", []), m.get(key, [])))
 
 
-def _paired_n(metrics: dict, a: str, b: str, key: str) -> int:
-    x, y = _by_seed(metrics, a, key), _by_seed(metrics, b, key)
-    return sum(1 for s in x.keys() & y.keys() if math.isfinite(x[s]) and math.isfinite(y[s]))
-
-
 def verdicts(suite: str, metrics: dict, key: str) -> list[dict]:
     """Per claim: its comparisons (test, Holm-corrected p, paired seeds) on metric `key`, and the verdict."""
     rows = []
@@ -82,7 +77,7 @@ def verdicts(suite: str, metrics: dict, key: str) -> list[dict]:
             a, b = _by_seed(metrics, c.x, key), _by_seed(metrics, y, key)
             diff = stats.paired_test(a, b)
             equiv = stats.paired_equivalence(a, b, MARGIN) if c.kind == "matches" else None
-            comps.append({"than": y, "n": _paired_n(metrics, c.x, y, key), "diff": diff, "equiv": equiv})
+            comps.append({"than": y, "n": diff.n, "diff": diff, "equiv": equiv})
         rows.append({"claim": c, "comparisons": comps})
     # Holm over every p-value the suite's findings use: the differences, and the equivalences.
     tests = [(comp, "diff") for r in rows for comp in r["comparisons"]] + [
