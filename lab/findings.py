@@ -68,8 +68,11 @@ def _by_seed(metrics: dict, condition: str, key: str) -> dict:
     return dict(zip(m.get("seed", []), m.get(key, [])))
 
 
-def verdicts(suite: str, metrics: dict, key: str) -> list[dict]:
-    """Per claim: its comparisons (test, Holm-corrected p, paired seeds) on metric `key`, and the verdict."""
+def verdicts(suite: str, metrics: dict, key: str, planned: dict[str, int] | None = None) -> list[dict]:
+    """Per claim: its comparisons (test, Holm-corrected p, paired seeds) on metric `key`, and the verdict.
+
+    With `planned` (seeds planned per condition), a verdict on fewer seeds than planned says "so far".
+    """
     rows = []
     for c in claims(suite, metrics):
         comps = []
@@ -86,6 +89,10 @@ def verdicts(suite: str, metrics: dict, key: str) -> list[dict]:
         comp[f"{which}_holm"] = p
     for r in rows:
         r["verdict"] = _verdict(r["claim"], r["comparisons"])
+        n = min(c["n"] for c in r["comparisons"])
+        want = min((planned or {}).get(name, 0) for name in (r["claim"].x, *r["claim"].than))
+        if n >= stats.MIN_SEEDS and n < want:
+            r["verdict"] += f", so far ({n} of {want} seeds)"
     return rows
 
 
@@ -123,13 +130,14 @@ def findings_markdown(suite: dict, metrics: dict) -> list[str]:
     if not claims(suite["suite"], metrics):
         return []
     labels = {c["name"]: c["label"] for c in suite["conditions"]}
+    planned = {c["name"]: sum(r["condition"] == c["name"] for r in suite["runs"]) for c in suite["conditions"]}
     lines = ["## The paper's findings", "",
              "Each claim of the paper tested on this suite's finished runs, paired by seed: the mean difference "
              "[95% paired t interval] and its Holm-corrected p (over all the tests of this section); a claim that two "
              f"conditions match is an equivalence test (TOST) within ±{MARGIN}. Verdicts need {stats.MIN_SEEDS} paired seeds.", ""]
     for key, title in (("auc", "AUC (mean success over the budget)"), ("checkpoint", "final checkpoint success")):
         lines += [f"On the {title}:", "", "| the paper says | tests | verdict |", "|---|---|---|"]
-        for r in verdicts(suite["suite"], metrics, key):
+        for r in verdicts(suite["suite"], metrics, key, planned):
             lines.append(f"| {r['claim'].text} | " + "; ".join(_cell(c, labels) for c in r["comparisons"]) +
                          f" | **{r['verdict']}** |")
         lines.append("")

@@ -72,3 +72,14 @@ def test_every_suite_table_has_its_findings_section(tmp_path, suite):
     assert "On the AUC" in section and "On the final checkpoint success" in section
     assert len([line for line in section.splitlines() if line.startswith("| ") and "**" in line]) == \
         2 * len(findings.claims(suite, {}))
+
+
+def test_a_verdict_on_fewer_seeds_than_planned_says_so_far(tmp_path):
+    suite_dir = make_suite(tmp_path, "trajectory", {"baseline": 0.6, "A": 0.4, "B": 0.2, "C": 0.45}, seeds=4)
+    (suite_dir / "A-s3" / "eval.csv").unlink()  # A's last seed is still training
+    loaded = plots.load_suite(suite_dir)
+    planned = {c["name"]: 4 for c in loaded["conditions"]}
+    v = {r["claim"].text: r["verdict"] for r in findings.verdicts("trajectory", plots.condition_metrics(loaded), "auc", planned)}
+    assert v["trajectory A outperforms the baseline"] == "reproduced, so far (3 of 4 seeds)"
+    assert v["trajectory B outperforms the baseline"] == "reproduced"
+    assert "so far (3 of 4 seeds)" in plots.results_markdown(loaded)
