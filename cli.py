@@ -620,7 +620,7 @@ def evaluate(
 
 @app.command()
 def experiment(
-    suite: Annotated[list[str], typer.Argument(help="trajectory, pacing, ordering or teacher (paper figs. 4-7), or SUITE=SEEDS; several run one after the other.")],
+    suite: Annotated[list[str], typer.Argument(metavar="SUITE[=SEEDS]", help="trajectory, pacing, ordering or teacher (paper figs. 4-7), or SUITE=SEEDS; several run one after the other.")],
     out: Annotated[Path, typer.Option("--out", help="Folder of the suites; runs go to OUT/SUITE/CONDITION-sSEED/.")] = Path("experiments"),
     scale: Annotated[float, typer.Option("--scale", help="Multiplies every frame count (budget 5M, pacing, teacher frames).")] = 1.0,
     seeds: Annotated[int, typer.Option("--seeds", help="Seeds per condition (of each SUITE given without =SEEDS).")] = 3,
