@@ -88,16 +88,16 @@ def verdicts(suite: str, metrics: dict, key: str, planned: dict[str, int] | None
     for (comp, which), p in zip(tests, stats.holm([comp[which].p for comp, which in tests])):
         comp[f"{which}_holm"] = p
     for r in rows:
-        r["verdict"] = _verdict(r["claim"], r["comparisons"])
         n = min(c["n"] for c in r["comparisons"])
+        r["verdict"] = _verdict(r["claim"], r["comparisons"], n)
         want = min((planned or {}).get(name, 0) for name in (r["claim"].x, *r["claim"].than))
         if n >= stats.MIN_SEEDS and n < want:
             r["verdict"] += f", so far ({n} of {want} seeds)"
     return rows
 
 
-def _verdict(claim: Claim, comps: list[dict]) -> str:
-    n = min(c["n"] for c in comps)
+def _verdict(claim: Claim, comps: list[dict], n: int) -> str:
+    """The verdict of a claim from its comparisons, `n` the fewest paired seeds among them."""
     if n < stats.MIN_SEEDS:
         return f"not yet ({_seeds(n)} paired; a verdict needs {stats.MIN_SEEDS})"
     differs = [c for c in comps if c["diff_holm"] < ALPHA]
