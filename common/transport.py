@@ -88,12 +88,14 @@ class Inbox:
 
     The callback never blocks (a blocked zenoh thread stalls the session, which zenoh closes
     after 5 s); when full, the oldest item is dropped and counted. Payload sizes are checked
-    here, before anything is decoded.
+    here, before anything is decoded, and so is `accept` where given: a cheap look at each
+    payload, on arrival, that decides whether it is queued at all.
     """
 
-    def __init__(self, capacity: int, max_bytes: int):
+    def __init__(self, capacity: int, max_bytes: int, accept: Callable[[bytes], bool] | None = None):
         self.capacity = capacity
         self.max_bytes = max_bytes
+        self.accept = accept
         self._items: collections.deque[tuple[str, bytes]] = collections.deque()
         self._cond = threading.Condition()
         self.dropped = 0
@@ -113,6 +115,8 @@ class Inbox:
                             sample.key_expr, self.max_bytes, self.oversized)
             return
         item = (str(sample.key_expr), payload.to_bytes())
+        if self.accept is not None and not self.accept(item[1]):
+            return
         with self._cond:
             if len(self._items) >= self.capacity:
                 self._items.popleft()

@@ -7,9 +7,9 @@ greedy and the sampled policy on every subtask in `subtasks`, and published as
 `Metrics(source="eval")` on `metrics/eval` and appended to `<run_dir>/eval.csv` and
 `eval.jsonl`, keyed by the learner frames of the weights evaluated.
 
-This process keeps only the newest weights (an `Inbox(1)`) and sets aside those that cross
-a mark, so a slow evaluation never makes a mark disappear: it is evaluated late, on its own
-weights. The episodes run in a child process under SCHED_IDLE (else at a higher nice value)
+Marks are found on arrival: zenoh's callback looks at each weights payload's frames and
+queues only the first one at or past the next mark (`MarkGate`), so neither a slow evaluation
+nor a starved main loop makes a mark disappear: it is evaluated late, on its own weights. The episodes run in a child process under SCHED_IDLE (else at a higher nice value)
 with one torch thread, so that training keeps the CPU and evaluation uses what it leaves
 idle; this process, which talks to zenoh, only relays (niced; a starved relay would stall
 zenoh). Measured on 2 shared cores, `tscl up --frames 40000` (2 workers x 16 envs, sync),
@@ -167,6 +167,37 @@ def _frames_of(payload: bytes) -> int | None:
     return frames if isinstance(frames, int) and not isinstance(frames, bool) else None
 
 
+class MarkGate:
+    """Decides on arrival, in zenoh's callback, which weights payloads reach the main loop.
+
+    It lets through the first payload at or past its mark and moves the mark past it, so every
+    mark gets its own weights however long the main loop is kept from running (with only the
+    newest weights kept, one message could pass two marks and one would be lost). Payloads whose
+    frames cannot be read pass too: the full decode names what is wrong with them.
+    """
+
+    def __init__(self, mark: int, every: int):
+        self.every = every
+        self._mark = mark
+        self._lock = threading.Lock()
+
+    def __call__(self, payload: bytes) -> bool:
+        frames = _frames_of(payload)
+        if frames is None:
+            return True
+        with self._lock:
+            if frames < self._mark:
+                return False
+            self._mark = next_mark(frames, self.every)
+            return True
+
+    def reset(self, mark: int) -> None:
+        """Wait for `mark` from now on: the main loop's own mark, after weights set aside on disk
+        were taken back, or after a payload let through failed its full decode (its frames were not to be trusted)."""
+        with self._lock:
+            self._mark = mark
+
+
 def _evaluations(cfg: EvalConfig, conn) -> None:
     """The evaluation process: weights payloads in, eval/ values (JSON) out, at the lowest priority.
 
@@ -254,7 +285,9 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
     faults = DiskFaults(log)
     runlog = RunLog(run_dir, EVAL_NAME, cfg.columns(), faults, tensorboard=cfg.tensorboard, tb_every=0.0)
     rejections = Rejections(log)
-    inbox = Inbox(1, cfg.max_message_bytes)  # only the newest weights matter
+    gate = MarkGate(mark, cfg.eval_every)
+    # One payload per mark at most: the queue only grows if the main loop is starved for many marks.
+    inbox = Inbox(64, cfg.max_message_bytes, accept=gate)
     pending: collections.deque[tuple[messages.Weights, bytes]] = collections.deque()  # marks not yet evaluated
     check = _check_shapes(cfg.model)
     final = False
@@ -269,7 +302,10 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
         if frames is not None and frames < mark:
             return
         w = decode_or_count(payload, key, messages.Weights, rejections, check)
-        if w is None or w.frames < mark:
+        if w is None:
+            gate.reset(mark)
+            return
+        if w.frames < mark:
             return
         if not saved:  # on a full disk the mark is still evaluated, but a restart before then loses it
             path = pending_dir / f"{w.frames:015d}.msgpack"
@@ -284,6 +320,7 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
             take(str(path), path.read_bytes(), saved=True)
         if len(pending) == kept:
             path.unlink()  # not resuming, not valid, or not past the last row: done with
+    gate.reset(mark)
 
     child = _EvalProcess(cfg, lowered=True)
     busy: messages.Weights | None = None

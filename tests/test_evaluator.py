@@ -11,13 +11,63 @@ import threading
 import pytest
 
 from common import messages, topics
-from services.evaluator import EvalConfig, last_evaluated, next_mark
+from services.evaluator import EvalConfig, MarkGate, last_evaluated, next_mark
 from tests.conftest import connect_to_up
 
 
 def test_marks_are_the_next_multiples():
     assert next_mark(0, 250) == 250 and next_mark(249, 250) == 250 and next_mark(250, 250) == 500
     assert next_mark(1010, 250) == 1250
+
+
+class _Sample:
+    """What Inbox reads of a zenoh sample: a key, and a payload with len() and to_bytes()."""
+
+    key_expr = "tscl/default/weights"
+
+    def __init__(self, payload: bytes):
+        self._bytes = payload
+        self.payload = self
+
+    def __len__(self):
+        return len(self._bytes)
+
+    def to_bytes(self):
+        return self._bytes
+
+
+def _weights_at(frames) -> bytes:
+    import msgpack
+
+    return msgpack.packb({"frames": frames, "version": 1})
+
+
+def test_every_mark_keeps_its_own_weights_however_late_the_loop_looks():
+    from common.transport import Inbox
+
+    every = 250
+    inbox = Inbox(64, 2**20, accept=MarkGate(0, every))
+    # Weights every 130 frames arrive while the main loop does not run at all (a starved relay).
+    # With only the newest kept, a loop looking again at 1300 after 780 took it for the mark at
+    # 1000, and the mark at 1250 was lost.
+    arrivals = list(range(0, 3001, 130))
+    for f in arrivals:
+        inbox(_Sample(_weights_at(f)))
+    import msgpack
+
+    kept = [msgpack.unpackb(payload)["frames"] for _, payload in inbox.drain()]
+    # The first weights at or past each mark, one per mark, none skipped.
+    assert kept == [min(f for f in arrivals if f >= m) for m in range(0, arrivals[-1] + 1, every)]
+    assert inbox.dropped == 0
+
+
+def test_the_gate_lets_unreadable_payloads_through_and_can_be_reset():
+    gate = MarkGate(500, 250)
+    assert not gate(_weights_at(499)) and gate(b"\xc1 not msgpack") and gate(_weights_at("x"))
+    assert gate(_weights_at(10**12))  # claims a huge frame count: passes, the full decode rejects it
+    assert not gate(_weights_at(600))
+    gate.reset(500)  # what the evaluator does when that payload fails its decode: no mark is lost to it
+    assert gate(_weights_at(600)) and not gate(_weights_at(700)) and gate(_weights_at(750))
 
 
 @pytest.mark.parametrize("kwargs, message", [
