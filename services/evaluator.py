@@ -2,21 +2,23 @@
 
 Wiring only: acting is `common.policy`, the episodes are `common.evaluation.evaluate` on the
 evaluation seed range (layouts never trained on). Each time the learner's frames pass the
-next multiple of `eval_every`, the first weights at or past that mark are evaluated with the
-greedy and the sampled policy on every subtask in `subtasks`, and published as
-`Metrics(source="eval")` on `metrics/eval` and appended to `<run_dir>/eval.csv` and
-`eval.jsonl`, keyed by the learner frames of the weights evaluated.
+next multiple of `eval_every`, or the budget (`max_frames`, which need not be a multiple),
+the first weights at or past that mark are evaluated with the greedy and the sampled policy
+on every subtask in `subtasks`, and published as `Metrics(source="eval")` on `metrics/eval`
+and appended to `<run_dir>/eval.csv` and `eval.jsonl`, keyed by the learner frames of the
+weights evaluated.
 
 Marks are found on arrival: zenoh's callback looks at each weights payload's frames and
 queues only the first one at or past the next mark (`MarkGate`), so neither a slow evaluation
-nor a starved main loop makes a mark disappear: it is evaluated late, on its own weights. The episodes run in a child process under SCHED_IDLE (else at a higher nice value)
-with one torch thread, so that training keeps the CPU and evaluation uses what it leaves
-idle; this process, which talks to zenoh, only relays (niced; a starved relay would stall
-zenoh). Measured on 2 shared cores, `tscl up --frames 40000` (2 workers x 16 envs, sync),
-evaluating 64 + 64 episodes every 2000 frames: learner frames/s median 2622 with the
-evaluator against 2687 without (6 interleaved pairs, -2.4%); once training is over, the
-evaluations left run without SCHED_IDLE. With `max_frames`, the evaluator exits by itself once
-weights at or past the budget are evaluated (`tscl up` waits for that last point).
+nor a starved main loop makes a mark disappear: it is evaluated late, on its own weights.
+The episodes run in a child process under SCHED_IDLE (else at a higher nice value) with one
+torch thread, so that training keeps the CPU and evaluation uses what it leaves idle; this
+process, which talks to zenoh, only relays (niced; a starved relay would stall zenoh).
+Measured on 2 shared cores, `tscl up --frames 40000` (2 workers x 16 envs, sync), evaluating
+64 + 64 episodes every 2000 frames: learner frames/s median 2622 with the evaluator against
+2687 without (6 interleaved pairs, -2.4%); once training is over, the evaluations left run
+without SCHED_IDLE. With `max_frames`, the evaluator exits by itself once weights at or past
+the budget are evaluated (`tscl up` waits for that last point).
 
 Metrics (docs/metrics), per subtask S:
   eval/S/success_greedy, eval/S/return_greedy, eval/S/length_greedy    argmax actions
@@ -123,9 +125,11 @@ class EvalConfig:
             f"eval/{s}/{m}_{p}" for s in self.subtasks for p in self.policies for m in ("success", "return", "length")))
 
 
-def next_mark(frames: int, every: int) -> int:
-    """The first multiple of `every` strictly above `frames` (the next frame count to evaluate at)."""
-    return (frames // every + 1) * every
+def next_mark(frames: int, every: int, budget: int = 0) -> int:
+    """The next frame count to evaluate at: the first multiple of `every` strictly above `frames`,
+    or the budget (max_frames) where that comes first, so that the final weights are always a mark."""
+    mark = (frames // every + 1) * every
+    return min(mark, budget) if frames < budget else mark
 
 
 def last_evaluated(run_dir: Path) -> int | None:
@@ -176,8 +180,9 @@ class MarkGate:
     frames cannot be read pass too: the full decode names what is wrong with them.
     """
 
-    def __init__(self, mark: int, every: int):
+    def __init__(self, mark: int, every: int, budget: int = 0):
         self.every = every
+        self.budget = budget
         self._mark = mark
         self._lock = threading.Lock()
 
@@ -188,7 +193,7 @@ class MarkGate:
         with self._lock:
             if frames < self._mark:
                 return False
-            self._mark = next_mark(frames, self.every)
+            self._mark = next_mark(frames, self.every, self.budget)
             return True
 
     def reset(self, mark: int) -> None:
@@ -281,11 +286,11 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
     run_dir = Path(cfg.run_dir)
     # Rows at or below the last kept frames are never written again: evaluation resumes at the next mark.
     done = last_evaluated(run_dir) if cfg.resume else None
-    mark = 0 if done is None else next_mark(done, cfg.eval_every)
+    mark = 0 if done is None else next_mark(done, cfg.eval_every, cfg.max_frames)
     faults = DiskFaults(log)
     runlog = RunLog(run_dir, EVAL_NAME, cfg.columns(), faults, tensorboard=cfg.tensorboard, tb_every=0.0)
     rejections = Rejections(log)
-    gate = MarkGate(mark, cfg.eval_every)
+    gate = MarkGate(mark, cfg.eval_every, cfg.max_frames)
     # One payload per mark at most: the queue only grows if the main loop is starved for many marks.
     inbox = Inbox(64, cfg.max_message_bytes, accept=gate)
     pending: collections.deque[tuple[messages.Weights, bytes]] = collections.deque()  # marks not yet evaluated
@@ -311,7 +316,7 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
             path = pending_dir / f"{w.frames:015d}.msgpack"
             faults.attempt(path, write_atomic, path, payload)
         pending.append((w, payload))
-        mark = next_mark(w.frames, cfg.eval_every)
+        mark = next_mark(w.frames, cfg.eval_every, cfg.max_frames)
         final = bool(cfg.max_frames) and w.frames >= cfg.max_frames
 
     for path in sorted(pending_dir.glob("*.msgpack")):

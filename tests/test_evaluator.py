@@ -18,6 +18,9 @@ from tests.conftest import connect_to_up
 def test_marks_are_the_next_multiples():
     assert next_mark(0, 250) == 250 and next_mark(249, 250) == 250 and next_mark(250, 250) == 500
     assert next_mark(1010, 250) == 1250
+    # The budget is a mark too where it is not a multiple: the final weights are always evaluated.
+    assert next_mark(3000, 500, budget=3100) == 3100 and next_mark(2600, 500, budget=3100) == 3000
+    assert next_mark(3120, 500, budget=3100) == 3500 and next_mark(3000, 500, budget=3000) == 3500
 
 
 class _Sample:
@@ -61,6 +64,11 @@ def test_every_mark_keeps_its_own_weights_however_late_the_loop_looks():
     assert inbox.dropped == 0
 
 
+def test_the_gate_lets_the_final_weights_through_where_the_budget_is_no_multiple():
+    gate = MarkGate(3000, 500, budget=3100)
+    assert gate(_weights_at(3060)) and not gate(_weights_at(3080)) and gate(_weights_at(3100))
+
+
 def test_the_gate_lets_unreadable_payloads_through_and_can_be_reset():
     gate = MarkGate(500, 250)
     assert not gate(_weights_at(499)) and gate(b"\xc1 not msgpack") and gate(_weights_at("x"))
@@ -101,7 +109,9 @@ def test_last_evaluated_reads_the_last_complete_row(tmp_path):
 @pytest.mark.integration
 @pytest.mark.timeout(240)
 def test_up_with_an_evaluator_writes_rows_keyed_by_frames(procs, endpoint, tmp_path):
-    run_dir, budget, every = tmp_path / "run", 3000, 500
+    # A budget that is no multiple of the interval: its last point is an evaluation too (it
+    # used to be missed, and `tscl up` waited 10 minutes for it).
+    run_dir, budget, every = tmp_path / "run", 3100, 500
     up = procs.start("up", "--listen", endpoint, "--run-dir", str(run_dir), "--workers", "1", "--envs-per-worker", "4",
                      "--frames", str(budget), "--subtask", "M1S1", "--eval-every", str(every), "--eval-episodes", "3",
                      "--no-progress", name="up")
@@ -123,8 +133,9 @@ def test_up_with_an_evaluator_writes_rows_keyed_by_frames(procs, endpoint, tmp_p
     with (run_dir / "eval.csv").open(newline="") as f:
         rows = list(csv.DictReader(f))
     frames = [int(r["frames"]) for r in rows]
-    # Frame 0 (the initial weights), then the first weights at or past each multiple of 500, up to the budget.
+    # Frame 0 (the initial weights), then the first weights at or past each multiple of 500, and the budget.
     assert frames[0] == 0 and frames == sorted(set(frames)) and frames[-1] >= budget, frames
+    assert frames[-2] < budget, frames
     for k in range(1, budget // every + 1):
         assert any(k * every <= f < (k + 1) * every for f in frames), (k, frames)
     for r in rows:
