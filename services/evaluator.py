@@ -325,6 +325,10 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
             take(str(path), path.read_bytes(), saved=True)
         if len(pending) == kept:
             path.unlink()  # not resuming, not valid, or not past the last row: done with
+    if cfg.max_frames and done is not None and done >= cfg.max_frames:
+        log.info("the budget's point (%d frames) is evaluated already: nothing left to evaluate", done)
+        runlog.close()
+        return 0
     gate.reset(mark)
 
     child = _EvalProcess(cfg, lowered=True)

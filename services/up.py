@@ -135,6 +135,16 @@ class Progress:
             }
 
 
+def _earlier_summary(folder: Path) -> dict | None:
+    """summary.json as an earlier session left it, None where there is none to keep (missing or unreadable)."""
+    try:
+        summary = json.loads((folder / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    keys = ("frames", "version", "episodes", "success", "restarts")
+    return summary if isinstance(summary, dict) and all(isinstance(summary.get(k), (int, float)) for k in keys) else None
+
+
 EVAL_FINISH_S = 600.0
 """Longest wait, after the learner reached its budget, for the evaluator's last evaluations."""
 
@@ -231,7 +241,13 @@ def run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_cf
         summary = progress.summary()
     summary["restarts"] = sum(c.restarts for c in children)
     summary["rejected"] = progress.rejections.total  # bad episodes or learner metrics seen by the display
-    write_atomic(folder / "summary.json", json.dumps(summary, indent=1).encode())
+    kept = _earlier_summary(folder) if summary["frames"] == 0 and up.resume else None
+    if kept is not None:
+        # Nothing trained this time (a run resumed at its budget already): zeros would hide what it did.
+        log.info("no update in this session: %s kept as it was", folder / "summary.json")
+        summary = kept
+    else:
+        write_atomic(folder / "summary.json", json.dumps(summary, indent=1).encode())
     print(f"run {up.run}: {summary['frames']:,} frames, version {summary['version']}, "
           f"{summary['episodes']:,} episodes, recent success {summary['success']:.0%}, "
           f"restarts {summary['restarts']}; run folder {folder}")

@@ -107,7 +107,7 @@ def test_last_evaluated_reads_the_last_complete_row(tmp_path):
 
 
 @pytest.mark.integration
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(360)
 def test_up_with_an_evaluator_writes_rows_keyed_by_frames(procs, endpoint, tmp_path):
     # A budget that is no multiple of the interval: its last point is an evaluation too (it
     # used to be missed, and `tscl up` waited 10 minutes for it).
@@ -158,6 +158,17 @@ def test_up_with_an_evaluator_writes_rows_keyed_by_frames(procs, endpoint, tmp_p
     total = re.findall(r"evaluator stopped after (\d+) evaluations, ([\d.]+) CPU-s of episodes", log)
     assert per_eval and all(x > 0 for x in per_eval) and len(total) == 1, log[-2000:]
     assert int(total[0][0]) == len(per_eval) and float(total[0][1]) == pytest.approx(sum(per_eval), abs=0.1 * len(per_eval))
+
+    # Resumed at its budget: nothing to train or evaluate, at once (it used to wait 10 minutes
+    # for a mark past the budget), and what the run wrote stays as it was (summary.json was zeroed).
+    kept = {name: (run_dir / name).read_bytes() for name in ("eval.csv", "eval.jsonl", "summary.json")}
+    assert json.loads(kept["summary.json"])["frames"] >= budget
+    again = procs.start("up", "--listen", endpoint, "--run-dir", str(run_dir), "--workers", "1", "--envs-per-worker", "4",
+                        "--frames", str(budget), "--subtask", "M1S1", "--eval-every", str(every), "--eval-episodes", "3",
+                        "--no-progress", "--resume", name="up-resumed")
+    assert again.wait(120) == 0, procs.log(again)
+    assert {name: (run_dir / name).read_bytes() for name in kept} == kept
+    assert "nothing left to evaluate" in (run_dir / "logs" / "evaluator.log").read_text()
 
 
 def test_up_config_rejects_a_negative_eval_interval():
