@@ -69,8 +69,10 @@ class UpConfig:
             raise ValueError(f"up.frames must be >= 1, got {self.frames}")
         if self.max_restarts < 0:
             raise ValueError(f"up.max_restarts must be >= 0, got {self.max_restarts}")
-        if self.eval_every < 0 or self.eval_episodes < 1:
-            raise ValueError(f"up.eval_every must be >= 0 and up.eval_episodes >= 1, got {self.eval_every} and {self.eval_episodes}")
+        if self.eval_every < 0:
+            raise ValueError(f"up.eval_every must be >= 0 (0: no evaluator), got {self.eval_every}")
+        if self.eval_episodes < 1:
+            raise ValueError(f"up.eval_episodes must be >= 1, got {self.eval_episodes}")
 
     @property
     def folder(self) -> Path:

@@ -174,8 +174,10 @@ def test_up_with_an_evaluator_writes_rows_keyed_by_frames(procs, endpoint, tmp_p
 def test_up_config_rejects_a_negative_eval_interval():
     from services.up import UpConfig
 
-    with pytest.raises(ValueError, match="up.eval_every"):
+    with pytest.raises(ValueError, match="up.eval_every must be >= 0"):
         UpConfig(eval_every=-1)
+    with pytest.raises(ValueError, match="up.eval_episodes must be >= 1, got 0"):
+        UpConfig(eval_episodes=0)
 
 
 @pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux only")
