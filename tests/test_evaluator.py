@@ -8,6 +8,7 @@ import os
 import re
 import threading
 
+import msgpack
 import pytest
 
 from common import messages, topics
@@ -40,8 +41,6 @@ class _Sample:
 
 
 def _weights_at(frames) -> bytes:
-    import msgpack
-
     return msgpack.packb({"frames": frames, "version": 1})
 
 
@@ -56,8 +55,6 @@ def test_every_mark_keeps_its_own_weights_however_late_the_loop_looks():
     arrivals = list(range(0, 3001, 130))
     for f in arrivals:
         inbox(_Sample(_weights_at(f)))
-    import msgpack
-
     kept = [msgpack.unpackb(payload)["frames"] for _, payload in inbox.drain()]
     # The first weights at or past each mark, one per mark, none skipped.
     assert kept == [min(f for f in arrivals if f >= m) for m in range(0, arrivals[-1] + 1, every)]
@@ -171,7 +168,7 @@ def test_up_with_an_evaluator_writes_rows_keyed_by_frames(procs, endpoint, tmp_p
     assert "nothing left to evaluate" in (run_dir / "logs" / "evaluator.log").read_text()
 
 
-def test_up_config_rejects_a_negative_eval_interval():
+def test_up_config_names_a_bad_eval_interval_or_episode_count():
     from services.up import UpConfig
 
     with pytest.raises(ValueError, match="up.eval_every must be >= 0"):
