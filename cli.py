@@ -203,6 +203,49 @@ def bench_learner(
     Console().print(table)
 
 
+@bench_app.command("worker")
+def bench_worker(
+    subtask: Annotated[str, typer.Option(help="Subtask the worker collects on.")] = "M1S1",
+    envs: Annotated[int, typer.Option(help="Environments in the worker and in the in-process peer.")] = 16,
+    frames_per_env: Annotated[int, typer.Option(help="Steps per environment in a rollout.")] = 5,
+    frames: Annotated[int, typer.Option(help="Frames per repeat.")] = 50_000,
+    repeats: Annotated[int, typer.Option(help="Repeats of the worker and the peer, alternating; medians are shown.")] = 3,
+    json_out: Annotated[bool, typer.Option("--json", help="Print the figures as one JSON line instead of tables.")] = False,
+) -> None:
+    """A worker's CPU per frame and its split (collection, messages, zenoh), vs the same collection in one process."""
+    import json
+    import os
+
+    from lab.bench_worker import BenchWorkerConfig, run as measure
+
+    with _CliError():
+        cfg = BenchWorkerConfig(subtask=subtask, envs=envs, frames_per_env=frames_per_env, frames=frames, repeats=repeats)
+    load = os.getloadavg()[0]
+    results = measure(cfg)
+    loads = f"load average {load:.1f} -> {os.getloadavg()[0]:.1f}"
+    if json_out:
+        typer.echo(json.dumps({"load": loads, **results}))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    w, p = results["worker"], results["peer"]
+    table = Table(title=f"a worker in sync rounds over zenoh vs the same collection in one process: {subtask}, {envs} envs x "
+                        f"{frames_per_env} steps, {frames:,} frames, median of {repeats}; {loads}")
+    for column in ("system", "frames/s", "CPU-s / 1K frames", "CPU vs peer"):
+        table.add_column(column, justify="left" if column == "system" else "right")
+    table.add_row("worker over zenoh (sync rounds)", f"{w['fps']:,.0f}", f"{w['cpu_s_per_kframe']:.3f}",
+                  f"{w['cpu_s_per_kframe'] / p['cpu_s_per_kframe']:.2f}x")
+    table.add_row("in-process peer (no messages)", f"{p['fps']:,.0f}", f"{p['cpu_s_per_kframe']:.3f}", "1.00x")
+    split = Table(title="the worker's CPU")
+    for column in ("collect", "receive", "send", "zenoh threads", "rest of the loop", "transport"):
+        split.add_column(column, justify="right")
+    split.add_row(*(f"{100 * w[k]:.1f}%" for k in ("collect_share", "receive_share", "send_share", "zenoh_threads_share",
+                                                     "rest_share", "transport_share")))
+    Console().print(table)
+    Console().print(split)
+
+
 @bench_app.command("train")
 def bench_train(
     subtask: Annotated[str, typer.Option(help="Subtask every system trains on.")] = "M1S1",

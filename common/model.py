@@ -223,13 +223,15 @@ def parameters_to_arrays(model: nn.Module) -> dict[str, np.ndarray]:
             for name, t in model.state_dict().items()}
 
 
-def load_arrays(model: nn.Module, arrays: dict[str, np.ndarray]) -> None:
+def load_arrays(model: nn.Module, arrays: dict[str, np.ndarray], state: dict[str, torch.Tensor] | None = None) -> None:
     """Load arrays from `parameters_to_arrays` into model; ValueError names the first mismatch.
 
     Checks names (same set), then each array's shape and dtype (float32) exactly, and that every
-    value is finite, before touching the model: a bad message never half-loads.
+    value is finite, before touching the model: a bad message never half-loads. `state` is the
+    model's `state_dict()` when the caller keeps one (its tensors share the model's storage):
+    making it costs a third of a load.
     """
-    expected = model.state_dict()
+    expected = model.state_dict() if state is None else state
     for name in expected:
         if name not in arrays:
             raise ValueError(f"weights: missing parameter {name!r}")
@@ -248,8 +250,11 @@ def load_arrays(model: nn.Module, arrays: dict[str, np.ndarray]) -> None:
         if not np.isfinite(array).all():
             raise ValueError(f"weights: {name!r} has non-finite values")
     # Copy into the state_dict's tensors (they share storage with the model): load_state_dict
-    # would cost 0.7 ms a call in hooks and checks done above. np.array copies: arrays decoded
-    # from the wire are read-only buffers, which torch warns on.
+    # would cost 0.7 ms a call in hooks and checks done above. Arrays decoded from the wire are
+    # read-only views, which torch.from_numpy warns on: on the CPU numpy copies them in one pass.
     with torch.no_grad():
         for name, target in expected.items():
-            target.copy_(torch.from_numpy(np.array(arrays[name])))
+            if target.device.type == "cpu":
+                np.copyto(target.numpy(), arrays[name])
+            else:
+                target.copy_(torch.from_numpy(np.array(arrays[name])))

@@ -32,11 +32,12 @@ class Policy:
     @model.setter
     def model(self, model: ACModel) -> None:
         self._model = model.to(self.device)
+        self._state = self._model.state_dict()  # shares the model's storage: `load` copies into it
         self._missions: dict[bytes, torch.Tensor] = {}  # token row -> encode_text of it
 
     def load(self, weights: messages.Weights) -> None:
         """Adopt a weights message (already checksum-verified by decoding); raises ValueError on a shape mismatch."""
-        load_arrays(self.model, weights.params)
+        load_arrays(self.model, weights.params, self._state)
         self._missions.clear()
         self.version = weights.version
         self.checksum = weights.checksum

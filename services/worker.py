@@ -15,6 +15,8 @@ import socket
 import threading
 import time
 import zlib
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 from common import messages, topics
@@ -64,6 +66,36 @@ class WorkerConfig:
             raise ValueError(f"worker.sync_wait_s must be > 0, got {self.sync_wait_s}")
 
 
+class CpuSplit:
+    """CPU seconds of this loop's thread per phase, and of the whole process, since `start`.
+
+    `time.thread_time` counts only this thread's CPU, so waiting for weights costs nothing; the
+    process's CPU beyond this thread is zenoh's own threads (network I/O and the inboxes'
+    callbacks). Reported as `cpu/*` metrics (docs/metrics.md); `tscl bench worker` reads them.
+    """
+
+    def __init__(self, phases: tuple[str, ...]):
+        self.spent = dict.fromkeys(phases, 0.0)
+        self._thread0 = self._process0 = 0.0
+
+    def start(self) -> None:
+        self.spent = dict.fromkeys(self.spent, 0.0)
+        self._thread0, self._process0 = time.thread_time(), time.process_time()
+
+    @contextmanager
+    def phase(self, name: str) -> Iterator[None]:
+        t = time.thread_time()
+        try:
+            yield
+        finally:
+            self.spent[name] += time.thread_time() - t
+
+    def values(self) -> dict[str, float]:
+        thread, process = time.thread_time() - self._thread0, time.process_time() - self._process0
+        return {**{f"cpu/{k}_s": v for k, v in self.spent.items()},
+                "cpu/loop_s": thread, "cpu/process_s": process}
+
+
 def run(cfg: WorkerConfig, stop: threading.Event) -> int:
     """Collect and publish until stopped; returns the frames collected."""
     from common.policy import Policy
@@ -79,6 +111,7 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
     weights_inbox = Inbox(1, cfg.max_message_bytes)  # only the newest weights matter
     assign_inbox = Inbox(4096, 64 * 1024)
     adopted: list[messages.Weights] = []  # the last weights taken: they also say how the learner trains
+    cpu = CpuSplit(("collect", "receive", "send"))
 
     def check_weights(w: messages.Weights) -> None:
         # The learner's versions never go backwards (it resumes from its high-water mark), so an
@@ -100,7 +133,8 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
         while not stop.is_set():
             item = weights_inbox.get(timeout=max(0.0, min(0.1, deadline - time.monotonic())))
             if item is not None:
-                decode_or_count(item[1], item[0], messages.Weights, rejections, check_weights)
+                with cpu.phase("receive"):
+                    decode_or_count(item[1], item[0], messages.Weights, rejections, check_weights)
             if (policy.version, policy.checksum) != before or time.monotonic() >= deadline:
                 break
         return (policy.version, policy.checksum) != before
@@ -120,37 +154,48 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
                     decode_or_count(reply.ok.payload.to_bytes(), str(reply.ok.key_expr), messages.Weights, rejections, check_weights)
             take_weights(0.5)
         t0 = reported = time.monotonic()
+        cpu.start()
+
+        def report() -> float:
+            fps = frames / max(time.monotonic() - t0, 1e-9)
+            metrics_pub.put(messages.encode(messages.Metrics(
+                source=cfg.worker_id, version=max(policy.version, 0), frames=frames, time=time.time(),
+                values={"charts/fps": fps, "counts/rejected": rejections.total, "counts/episodes": episodes,
+                        "counts/dropped_inbox": weights_inbox.oversized + assign_inbox.oversized + assign_inbox.dropped,
+                        "counts/superseded_weights": weights_inbox.dropped, **cpu.values()})))
+            return fps
+
         try:
             while not stop.is_set() and not (cfg.max_frames and frames >= cfg.max_frames):
                 take_weights(0.0)
-                for key, payload in assign_inbox.drain():
-                    a = decode_or_count(payload, key, messages.Assignment, rejections, check_assignment)
-                    if a is not None:
-                        slots.assign(a.env, a.subtask)
+                with cpu.phase("receive"):
+                    for key, payload in assign_inbox.drain():
+                        a = decode_or_count(payload, key, messages.Assignment, rejections, check_assignment)
+                        if a is not None:
+                            slots.assign(a.env, a.subtask)
                 subtasks = list(slots.subtask)
                 learner = adopted[0]  # present: the loop starts once weights have come
-                rollout, ended = collect(slots, policy, learner.frames_per_env)
-                traj_pub.put(messages.encode(messages.Trajectory.from_rollout(
-                    rollout, worker=cfg.worker_id, seq=seq, policy_version=policy.version, subtasks=subtasks)))
-                for e in ended:
-                    episode_pub.put(messages.encode(messages.Episode(
-                        worker=cfg.worker_id, env=e.env, subtask=e.subtask, ret=e.ret, success=e.success,
-                        length=e.length, seed=e.seed, policy_version=policy.version, outcome=e.outcome)))
+                with cpu.phase("collect"):
+                    rollout, ended = collect(slots, policy, learner.frames_per_env)
+                with cpu.phase("send"):
+                    traj_pub.put(messages.encode(messages.Trajectory.from_rollout(
+                        rollout, worker=cfg.worker_id, seq=seq, policy_version=policy.version, subtasks=subtasks)))
+                    for e in ended:
+                        episode_pub.put(messages.encode(messages.Episode(
+                            worker=cfg.worker_id, env=e.env, subtask=e.subtask, ret=e.ret, success=e.success,
+                            length=e.length, seed=e.seed, policy_version=policy.version, outcome=e.outcome)))
                 seq += 1
                 frames += rollout.frames
                 episodes += len(ended)
                 if time.monotonic() - reported >= 2.0:
                     reported = time.monotonic()
-                    fps = frames / (reported - t0)
-                    metrics_pub.put(messages.encode(messages.Metrics(
-                        source=cfg.worker_id, version=max(policy.version, 0), frames=frames, time=time.time(),
-                        values={"charts/fps": fps, "counts/rejected": rejections.total, "counts/episodes": episodes,
-                                "counts/dropped_inbox": weights_inbox.oversized + assign_inbox.oversized + assign_inbox.dropped,
-                                "counts/superseded_weights": weights_inbox.dropped})))
+                    fps = report()
                     if seq % 200 < 2:
                         log.info("%d frames, %.0f frames/s, version %d, %d rejected", frames, fps, policy.version, rejections.total)
                 if learner.sync and not (learner.pipeline and seq == 1):
                     take_weights(cfg.sync_wait_s)
+            if frames:
+                report()  # the last figures, for whoever reads the run's end (tscl bench worker)
         finally:
             token.undeclare()
             log.info("worker %s stopped after %d frames", cfg.worker_id, frames)

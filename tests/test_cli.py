@@ -41,6 +41,8 @@ def run(args, tmp_path=None, toml=None):
         (["bench", "learn", "--task", "M1S1:1.5"], None, "thresholds in (0, 1]"),
         (["bench", "learn", "--task", "M7S1:0.5"], None, "unknown subtask 'M7S1'"),
         (["bench", "learn", "--system", "ppo"], None, "bench system 'ppo' is not one of up, torch-ac"),
+        (["bench", "worker", "--frames", "0"], None, "bench.frames must be >= 1, got 0"),
+        (["bench", "worker", "--subtask", "M4S1"], None, "unknown subtask 'M4S1'"),
         (["sweep", "/nonexistent/sweep.toml"], None, "sweep file /nonexistent/sweep.toml"),
         (["worker", "--connect", "foo"], None, "endpoint 'foo' is not of the form PROTOCOL/ADDRESS"),
         (["worker", "--envs", "0"], None, "worker.envs must be in [1, 4096], got 0"),

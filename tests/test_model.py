@@ -201,3 +201,27 @@ def test_acting_from_the_actor_head_matches_the_full_forward(greedy):
     torch.testing.assert_close(torch.from_numpy(logp), dist.log_prob(torch.from_numpy(actions).long()))
     if greedy:
         assert (actions == dist.probs.argmax(1).numpy()).all()
+
+
+def test_policy_load_reaches_the_model_every_time():
+    # Policy.load copies into a state_dict it keeps: each new version must reach the model's own
+    # parameters, and the mission cache of the old version must go.
+    import numpy as np
+
+    from common import messages
+    from common.policy import Policy
+
+    policy = Policy(ModelConfig(), greedy=True)
+    images, directions, tokens = (np.zeros((2, 7, 7, 3), np.uint8), np.zeros(2, np.uint8),
+                                  np.array([[3, 4, 0], [5, 0, 0]], np.uint8))
+    for version, seed in enumerate((1, 2, 1)):
+        torch.manual_seed(seed)
+        src = ACModel(ModelConfig())
+        wire = messages.decode(messages.encode(messages.make_weights(version, 0, parameters_to_arrays(src), sync=True)),
+                               messages.Weights)
+        policy.load(wire)
+        policy(images, directions, tokens)  # fills the mission cache at this version
+        with torch.no_grad():
+            expected = src.encode_text(torch.from_numpy(tokens))
+            assert torch.equal(policy._encode_missions(tokens), expected)
+        assert all(torch.equal(a, b) for a, b in zip(policy.model.state_dict().values(), src.state_dict().values()))

@@ -1,0 +1,143 @@
+"""`tscl bench worker`: where a rollout worker's CPU goes, and what the messages cost it.
+
+A real worker process is fed by this process playing a sync learner that does not train: it
+publishes weights, and answers each trajectory with the next version (the same parameters), so
+the worker runs sync rounds as in `tscl up` (decode and load every version, the missions
+re-encoded with it) without a learner's update between them. The worker's `cpu/*` metrics split
+its CPU into collection (inference and environment steps), receiving (decoding and loading
+weights and assignments), sending (encoding and publishing trajectories and episodes) and
+zenoh's own threads; transport is the last three.
+
+The peer is the same collection in one process with no messages (a `Policy` and `EnvSlots`,
+the weights loaded from a state_dict before each rollout, as `lab/local.py` does), measured in
+the same run: the worker's CPU per frame over the peer's is what the wire costs on top.
+"""
+
+from __future__ import annotations
+
+import queue
+import statistics
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from common import messages, topics
+from common.transport import ZenohOptions, free_endpoint, open_session, reliable_publisher
+
+PHASES = ("collect", "receive", "send")
+
+
+@dataclass(frozen=True, kw_only=True)
+class BenchWorkerConfig:
+    subtask: str = "M1S1"
+    """Subtask the worker collects on."""
+    envs: int = 16
+    """Environments in the worker (and in the peer)."""
+    frames_per_env: int = 5
+    """Steps per environment in a rollout (the weights say it to the worker)."""
+    frames: int = 50_000
+    """Frames per repeat."""
+    repeats: int = 3
+    """Repeats of the worker and of the peer, alternating; figures are medians."""
+
+    def __post_init__(self) -> None:
+        from common.subtasks import DEFAULT_GRID
+
+        DEFAULT_GRID.get(self.subtask)
+        for name in ("envs", "frames_per_env", "frames", "repeats"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"bench.{name} must be >= 1, got {getattr(self, name)}")
+
+
+def initial_params() -> dict:
+    import torch
+
+    from common.model import ACModel, ModelConfig, parameters_to_arrays
+
+    torch.manual_seed(0)
+    return parameters_to_arrays(ACModel(ModelConfig()))
+
+
+def measure_worker(cfg: BenchWorkerConfig, params: dict) -> dict[str, float]:
+    """One worker process over a real zenoh session, in sync rounds with this process, until cfg.frames."""
+    endpoint, run = free_endpoint(), "benchworker"
+    arrived: queue.Queue = queue.Queue()
+    last_metrics: list[messages.Metrics] = []
+    with open_session(ZenohOptions(mode="router", listen=(endpoint,))) as session:
+        session.declare_subscriber(topics.trajectories(run, "*"), lambda s: arrived.put(s.payload.to_bytes()))
+        session.declare_subscriber(topics.worker_metrics(run, "*"), lambda s: last_metrics.append(
+            messages.decode(s.payload.to_bytes(), messages.Metrics)))
+        weights_pub = reliable_publisher(session, topics.weights(run))
+
+        def publish(version: int) -> None:
+            weights_pub.put(messages.encode(messages.make_weights(
+                version, 0, params, sync=True, frames_per_env=cfg.frames_per_env)))
+
+        worker = subprocess.Popen(
+            [sys.executable, "-m", "cli", "worker", "--connect", endpoint, "--run", run, "--id", "bench",
+             "--envs", str(cfg.envs), "--subtask", cfg.subtask, "--frames", str(cfg.frames)],
+            cwd=Path(__file__).resolve().parents[1], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            version, t0 = 0, None
+            while worker.poll() is None:
+                if t0 is None:
+                    publish(version)  # until the worker is up and has sent its first rollout
+                try:
+                    payload = arrived.get(timeout=0.2)
+                except queue.Empty:
+                    continue
+                traj = messages.decode(payload, messages.Trajectory)  # checked as the learner would
+                if traj.policy_version == version:
+                    t0 = t0 or time.monotonic()
+                    version += 1
+                    publish(version)
+            seconds = time.monotonic() - (t0 or time.monotonic())
+            _, err = worker.communicate(timeout=30)
+        finally:
+            if worker.poll() is None:
+                worker.kill()
+                worker.wait(10)
+    if worker.returncode != 0 or not last_metrics:
+        raise RuntimeError(f"the worker failed (exit {worker.returncode}): {err.strip()[-2000:]}")
+    v = last_metrics[-1].values
+    frames, process = last_metrics[-1].frames, v["cpu/process_s"]
+    out = {"frames": frames, "seconds": seconds, "fps": frames / seconds, "cpu_s_per_kframe": 1e3 * process / frames}
+    out.update({f"{p}_share": v[f"cpu/{p}_s"] / process for p in PHASES})
+    out["zenoh_threads_share"] = (process - v["cpu/loop_s"]) / process
+    out["rest_share"] = (v["cpu/loop_s"] - sum(v[f"cpu/{p}_s"] for p in PHASES)) / process
+    out["transport_share"] = out["receive_share"] + out["send_share"] + out["zenoh_threads_share"]
+    return out
+
+
+def measure_peer(cfg: BenchWorkerConfig, params: dict) -> dict[str, float]:
+    """The same collection in this process, no messages: weights from a state_dict before each rollout."""
+    import torch
+
+    from common.model import ModelConfig
+    from common.policy import Policy
+    from common.rollout import EnvSlots, collect
+
+    torch.set_num_threads(1)
+    policy = Policy(ModelConfig())
+    state = {k: torch.from_numpy(a) for k, a in params.items()}
+    slots = EnvSlots(cfg.envs, cfg.subtask, seed=0)
+    frames, cpu0, t0 = 0, time.process_time(), time.monotonic()
+    while frames < cfg.frames:
+        policy.load_state_dict(state)  # a new version: the missions are encoded again, as in a worker
+        rollout, _ = collect(slots, policy, cfg.frames_per_env)
+        frames += rollout.frames
+    cpu, seconds = time.process_time() - cpu0, time.monotonic() - t0
+    return {"frames": frames, "seconds": seconds, "fps": frames / seconds, "cpu_s_per_kframe": 1e3 * cpu / frames}
+
+
+def run(cfg: BenchWorkerConfig) -> dict[str, dict[str, float]]:
+    """Medians over cfg.repeats of the worker and the peer, measured alternately."""
+    params = initial_params()
+    rows: dict[str, list[dict]] = {"worker": [], "peer": []}
+    for _ in range(cfg.repeats):
+        rows["worker"].append(measure_worker(cfg, params))
+        rows["peer"].append(measure_peer(cfg, params))
+    return {name: {k: statistics.median(r[k] for r in rs) for k in rs[0]} for name, rs in rows.items()}
+
