@@ -25,8 +25,7 @@ from pathlib import Path
 
 from common import messages, topics
 from common.transport import ZenohOptions, free_endpoint, open_session, reliable_publisher
-
-PHASES = ("collect", "receive", "send")
+from services.worker import cpu_shares
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -101,13 +100,9 @@ def measure_worker(cfg: BenchWorkerConfig, params: dict) -> dict[str, float]:
                 worker.wait(10)
     if worker.returncode != 0 or not last_metrics:
         raise RuntimeError(f"the worker failed (exit {worker.returncode}): {err.strip()[-2000:]}")
-    v = last_metrics[-1].values
-    frames, process = last_metrics[-1].frames, v["cpu/process_s"]
-    out = {"frames": frames, "seconds": seconds, "fps": frames / seconds, "cpu_s_per_kframe": 1e3 * process / frames}
-    out.update({f"{p}_share": v[f"cpu/{p}_s"] / process for p in PHASES})
-    out["zenoh_threads_share"] = (process - v["cpu/loop_s"]) / process
-    out["rest_share"] = (v["cpu/loop_s"] - sum(v[f"cpu/{p}_s"] for p in PHASES)) / process
-    out["transport_share"] = out["receive_share"] + out["send_share"] + out["zenoh_threads_share"]
+    v, frames = last_metrics[-1].values, last_metrics[-1].frames
+    out = {"frames": frames, "seconds": seconds, "fps": frames / seconds, "cpu_s_per_kframe": 1e3 * v["cpu/process_s"] / frames}
+    out.update({f"{k}_share": share for k, share in cpu_shares(v).items()})
     return out
 
 

@@ -13,6 +13,9 @@ from common.transport import Rejections, ZenohOptions, decode_or_count, open_ses
 
 log = logging.getLogger("tscl.monitor")
 
+MAX_WORKERS_SHOWN = 256
+"""Workers beyond this many are not tracked (a bound on what forged worker ids can make the monitor keep)."""
+
 
 class View:
     """Per-subtask Q, probability, episodes and recent success, plus the latest decisions."""
@@ -25,6 +28,7 @@ class View:
         self.recent: dict[str, collections.deque] = collections.defaultdict(lambda: collections.deque(maxlen=100))
         self.latest: collections.deque = collections.deque(maxlen=10)
         self.learner: messages.Metrics | None = None
+        self.workers: dict[str, messages.Metrics] = {}  # worker id -> its latest metrics
 
     def decision(self, d: messages.Decision) -> None:
         with self.lock:
@@ -36,6 +40,11 @@ class View:
         with self.lock:
             self.episodes[e.subtask] += 1
             self.recent[e.subtask].append(e.success)
+
+    def worker(self, m: messages.Metrics) -> None:
+        with self.lock:
+            if m.source in self.workers or len(self.workers) < MAX_WORKERS_SHOWN:
+                self.workers[m.source] = m
 
     def render(self, run: str):
         from rich.console import Group
@@ -57,11 +66,34 @@ class View:
                 latest.add_row(str(d.teacher_step), d.worker, str(d.env), d.subtask,
                                "-" if d.reward is None else f"{d.reward:+.4f}", f"{d.frames:,}")
             parts = [table, latest]
+            if self.workers:
+                parts.append(_workers_table(self.workers))
             if self.learner is not None:
                 v = self.learner.values
                 parts.append(f"learner: version {self.learner.version}, {self.learner.frames:,} frames, "
                              f"{v.get('charts/fps', 0):,.0f} frames/s, entropy {v.get('charts/entropy', 0):.3f}")
             return Group(*parts)
+
+
+def _workers_table(workers: dict[str, messages.Metrics]):
+    """Each worker's rate and where its CPU goes (its cumulative `cpu/*` metrics)."""
+    from rich.table import Table
+
+    from services.worker import cpu_shares
+
+    table = Table(title="workers")
+    for col in ("worker", "frames", "frames/s", "CPU-s / 1K frames", "collect", "transport", "rejected"):
+        table.add_column(col, justify="right")
+    for worker, m in sorted(workers.items()):
+        v = m.values
+        try:
+            shares = cpu_shares(v)
+            cpu = [f"{1e3 * v['cpu/process_s'] / m.frames:.3f}" if m.frames else "-",
+                   f"{shares['collect']:.0%}", f"{shares['transport']:.0%}"]
+        except (KeyError, ValueError):  # a worker that reports no CPU figures (yet)
+            cpu = ["-", "-", "-"]
+        table.add_row(worker, f"{m.frames:,}", f"{v.get('charts/fps', 0):,.0f}", *cpu, f"{v.get('counts/rejected', 0):,.0f}")
+    return table
 
 
 def run(run_name: str, opts: ZenohOptions, stop: threading.Event, as_json: bool = False) -> None:
@@ -83,13 +115,19 @@ def run(run_name: str, opts: ZenohOptions, stop: threading.Event, as_json: bool 
 
     def on_metrics(sample) -> None:
         m = decode_or_count(sample.payload.to_bytes(), str(sample.key_expr), messages.Metrics, rejections)
-        if m is not None and m.source == "learner":
+        if m is None:
+            return
+        key = str(sample.key_expr)
+        if key == topics.metrics(run_name, "learner") and m.source == "learner":
             view.learner = m
+        elif key == topics.worker_metrics(run_name, m.source):
+            view.worker(m)
 
     with open_session(opts) as session:
         session.declare_subscriber(topics.decisions(run_name), on_decision)
         session.declare_subscriber(topics.episodes(run_name), on_episode)
         session.declare_subscriber(topics.metrics(run_name, "learner"), on_metrics)
+        session.declare_subscriber(topics.worker_metrics(run_name, "*"), on_metrics)
         # Kept in a name: a dropped token is undeclared at once and the monitor would never be seen.
         token = session.liveliness().declare_token(topics.alive(run_name, "monitor", f"monitor-{os.getpid()}"))  # noqa: F841
         if as_json:

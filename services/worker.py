@@ -25,6 +25,9 @@ from common.transport import Inbox, Rejections, ZenohOptions, decode_or_count, o
 
 log = logging.getLogger("tscl.worker")
 
+CPU_PHASES = ("collect", "receive", "send")
+"""Parts of the worker's loop whose CPU it reports (`cpu/<phase>_s`, docs/metrics.md)."""
+
 
 def _default_id() -> str:
     return f"{socket.gethostname().split('.')[0]}-{os.getpid()}"[:64]
@@ -96,6 +99,19 @@ class CpuSplit:
                 "cpu/loop_s": thread, "cpu/process_s": process}
 
 
+def cpu_shares(values: dict[str, float]) -> dict[str, float]:
+    """A worker's `cpu/*` metrics as shares of its process's CPU: collect, receive, send, zenoh
+    threads, the rest of the loop, and transport (receive + send + zenoh threads)."""
+    process = values["cpu/process_s"]
+    if not process > 0:
+        raise ValueError("no CPU time measured yet")
+    out = {p: values[f"cpu/{p}_s"] / process for p in CPU_PHASES}
+    out["zenoh_threads"] = (process - values["cpu/loop_s"]) / process
+    out["rest"] = (values["cpu/loop_s"] - sum(values[f"cpu/{p}_s"] for p in CPU_PHASES)) / process
+    out["transport"] = out["receive"] + out["send"] + out["zenoh_threads"]
+    return out
+
+
 def run(cfg: WorkerConfig, stop: threading.Event) -> int:
     """Collect and publish until stopped; returns the frames collected."""
     from common.policy import Policy
@@ -111,7 +127,7 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
     weights_inbox = Inbox(1, cfg.max_message_bytes)  # only the newest weights matter
     assign_inbox = Inbox(4096, 64 * 1024)
     adopted: list[messages.Weights] = []  # the last weights taken: they also say how the learner trains
-    cpu = CpuSplit(("collect", "receive", "send"))
+    cpu = CpuSplit(CPU_PHASES)
 
     def check_weights(w: messages.Weights) -> None:
         # The learner's versions never go backwards (it resumes from its high-water mark), so an

@@ -356,6 +356,8 @@ def test_monitor_rejects_bad_decisions_episodes_and_metrics(procs, endpoint, tmp
                       "episodes -> monitor")
         n_bad += fuzz(session, topics.metrics(RUN, "learner"), valid["metrics"], 64 * 1024, EXAMPLES // 3, sent,
                       "metrics/learner -> monitor")
+        n_bad += fuzz(session, topics.worker_metrics(RUN, "w0"), valid["metrics"], 64 * 1024, EXAMPLES // 3, sent,
+                      "metrics/worker -> monitor")
         replays = sent.by_key["decisions -> monitor"]["replay"]
 
         def printed() -> int:

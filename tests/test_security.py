@@ -146,11 +146,12 @@ def test_a_worker_cannot_publish_weights_but_its_trajectories_go_through(certs, 
             client(role("worker", certs, tmp_path), tls_endpoint) as victim, \
             client(role("monitor", certs, tmp_path), tls_endpoint) as monitor, \
             client(role("monitor", certs, tmp_path), tls_endpoint) as watcher:
-        trajectories, weights_at_victim, decisions_at_watcher = Collect(), Collect(), Collect()
+        trajectories, weights_at_victim, decisions_at_watcher, worker_metrics_at_watcher = Collect(), Collect(), Collect(), Collect()
         learner.declare_subscriber(topics.trajectories(RUN), trajectories)
         learner.declare_queryable(topics.weights(RUN), lambda q: q.reply(q.key_expr, b"learner-weights"))
         victim.declare_subscriber(topics.weights(RUN), weights_at_victim)
         watcher.declare_subscriber(topics.decisions(RUN), decisions_at_watcher)
+        watcher.declare_subscriber(topics.worker_metrics(RUN), worker_metrics_at_watcher)
         time.sleep(0.5)  # let the declarations reach the router
 
         rogue_weights = rogue.declare_publisher(topics.weights(RUN))
@@ -162,15 +163,18 @@ def test_a_worker_cannot_publish_weights_but_its_trajectories_go_through(certs, 
             rogue_traj.put(f"trajectory-{i}".encode())
             monitor.put(topics.decisions(RUN), b"monitor-decision")
         learner.put(topics.weights(RUN), b"learner-weights")  # after the forgeries: once it is in, they would be too
+        victim.put(topics.worker_metrics(RUN, "victim"), b"worker-metrics")
 
         wait_for(lambda: len(trajectories.payloads()) == 5, 10, what="the worker's trajectories at the learner")
         wait_for(lambda: b"learner-weights" in weights_at_victim.payloads(), 10, what="the learner's weights at a worker")
+        wait_for(lambda: worker_metrics_at_watcher.payloads(), 10, what="a worker's metrics at a monitor")
         replies = [r.ok.payload.to_bytes() for r in rogue.get(topics.weights(RUN), timeout=5) if r.ok is not None]
         time.sleep(0.5)
         assert trajectories.payloads() == [f"trajectory-{i}".encode() for i in range(5)]
         assert weights_at_victim.payloads() == [b"learner-weights"]
         assert decisions_at_watcher.payloads() == [], "workers and monitors may not publish decisions"
         assert replies == [b"learner-weights"], "the worker's weights query is answered by the learner"
+        assert worker_metrics_at_watcher.payloads() == [b"worker-metrics"]
 
 
 def test_the_teacher_assigns_and_a_worker_cannot_assign(certs, tmp_path, tls_endpoint):
