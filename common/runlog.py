@@ -24,6 +24,15 @@ ROWS_KEPT = 10_000
 """Rows held in memory while the disk refuses them; older ones are dropped beyond it."""
 
 
+def whole_lines(data: bytes) -> list[bytes]:
+    """The lines of `data` that end in a newline: what a reader can trust of a file being appended to.
+
+    A read can see part of an append in progress (the file grows a page at a time while it is
+    written), and a kill can leave a torn last line; neither has its newline yet.
+    """
+    return data[: data.rfind(b"\n") + 1].splitlines()
+
+
 def cut_torn_tail(path: Path) -> int:
     """Truncate a file after its last newline (a line torn by a kill); returns the size left."""
     with open(path, "rb+") as f:
@@ -174,7 +183,7 @@ def last_row(run_dir: Path, name: str) -> dict | None:
     path = run_dir / f"{name}.jsonl"
     if not path.exists():
         return None
-    for line in reversed(path.read_text().splitlines()):
+    for line in reversed(whole_lines(path.read_bytes())):
         try:
             return json.loads(line)
         except json.JSONDecodeError:

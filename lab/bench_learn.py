@@ -29,6 +29,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from common.runlog import whole_lines
 from common.transport import free_endpoint
 
 SYSTEMS = ("up", "torch-ac")
@@ -248,7 +249,7 @@ def measure(cfg: BenchLearnConfig, system: str, task: str, seed: int, log=None) 
 def _read_evals(path: Path, t0: float) -> list[tuple[int, float, float]]:
     if not path.exists():
         return []
-    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    rows = [json.loads(line) for line in whole_lines(path.read_bytes()) if line.strip()]  # the evaluator may be writing
     return sorted((r["frames"], r["time"] - t0, r["success"]) for r in rows)
 
 

@@ -55,6 +55,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from common.runlog import whole_lines
+
 log = logging.getLogger("tscl.experiment")
 
 SUITES = ("trajectory", "pacing", "ordering", "teacher")
@@ -313,7 +315,7 @@ def frames_so_far(run_dir: Path) -> int:
     try:
         with path.open("rb") as f:
             f.seek(max(0, path.stat().st_size - 4096))
-            lines = f.read().splitlines()
+            lines = whole_lines(f.read())
         return int(json.loads(lines[-1])["frames"]) if lines else 0
     except (OSError, ValueError, KeyError, IndexError):
         return 0

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from common.runlog import whole_lines
 from lab import stats
 from lab.experiment import FINAL_NAME
 from lab.findings import findings_markdown
@@ -43,8 +44,8 @@ def read_eval(run_dir: Path) -> dict[str, np.ndarray] | None:
     path = Path(run_dir) / "eval.csv"
     if not path.exists():
         return None
-    with path.open(newline="") as f:
-        rows = {int(float(r["frames"])): r for r in csv.DictReader(f) if r.get("frames")}
+    lines = [line.decode() for line in whole_lines(path.read_bytes())]  # a live run's evaluator may be writing
+    rows = {int(float(r["frames"])): r for r in csv.DictReader(lines) if r.get("frames")}
     if not rows:
         return None
     frames = sorted(rows)

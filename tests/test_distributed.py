@@ -8,6 +8,7 @@ import time
 
 import pytest
 
+from common.runlog import whole_lines
 from tests.conftest import wait_for
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
@@ -17,7 +18,7 @@ def metrics(run_dir) -> list[dict]:
     path = run_dir / "learner_metrics.jsonl"
     if not path.exists():
         return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return [json.loads(line) for line in whole_lines(path.read_bytes())]  # the learner may be writing a line
 
 
 def last_frames(run_dir) -> int:
