@@ -358,7 +358,12 @@ def test_monitor_rejects_bad_decisions_episodes_and_metrics(procs, endpoint, tmp
                       "metrics/learner -> monitor")
         n_bad += fuzz(session, topics.worker_metrics(RUN, "w0"), valid["metrics"], 64 * 1024, EXAMPLES // 3, sent,
                       "metrics/worker -> monitor")
-        replays = sent.by_key["decisions -> monitor"]["replay"]
+        # A last valid decision, after everything else over the same link: once it is printed, the
+        # monitor has taken every payload before it (a loaded machine can leave a tail unread).
+        barrier = reliable_publisher(session, topics.decisions(RUN))
+        barrier.put(valid["decision"])
+        barrier.undeclare()
+        replays = sent.by_key["decisions -> monitor"]["replay"] + 1
 
         def printed() -> int:
             return sum(line.startswith("{") for line in procs.log(monitor).splitlines())
