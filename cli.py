@@ -237,11 +237,14 @@ def bench_worker(
     table.add_row("worker over zenoh (sync rounds)", f"{w['fps']:,.0f}", f"{w['cpu_s_per_kframe']:.3f}",
                   f"{w['cpu_s_per_kframe'] / p['cpu_s_per_kframe']:.2f}x")
     table.add_row("in-process peer (no messages)", f"{p['fps']:,.0f}", f"{p['cpu_s_per_kframe']:.3f}", "1.00x")
-    split = Table(title="the worker's CPU")
-    for column in ("collect", "receive", "send", "zenoh threads", "rest of the loop", "transport"):
-        split.add_column(column, justify="right")
-    split.add_row(*(f"{100 * w[k]:.1f}%" for k in ("collect_share", "receive_share", "send_share", "zenoh_threads_share",
-                                                     "rest_share", "transport_share")))
+    split = Table(title=f"the worker's CPU: share, and ms per rollout of {envs * frames_per_env} frames")
+    split.add_column("")
+    parts = ("collect", "receive", "send", "zenoh_threads", "rest", "transport")
+    for column in parts:
+        split.add_column(column.replace("_", " "), justify="right")
+    split.add_row("share", *(f"{100 * w[f'{k}_share']:.1f}%" for k in parts))
+    per_rollout = w["cpu_s_per_kframe"] * envs * frames_per_env  # CPU-s per 1K frames -> ms per rollout
+    split.add_row("ms", *(f"{w[f'{k}_share'] * per_rollout:.2f}" for k in parts))
     Console().print(table)
     Console().print(split)
 
