@@ -35,3 +35,14 @@ def test_bad_settings_are_refused():
         BenchWorkerConfig(frames=0)
     with pytest.raises(ValueError, match="M9S9"):
         BenchWorkerConfig(subtask="M9S9")
+
+
+def test_the_command_prints_both_systems_and_the_split():
+    from typer.testing import CliRunner
+
+    from cli import app
+
+    result = CliRunner().invoke(app, ["bench", "worker", "--envs", "2", "--frames", "200", "--repeats", "1"])
+    assert result.exit_code == 0, result.output
+    for text in ("worker over zenoh", "in-process peer", "CPU vs peer", "transport", "ms per rollout of 10 frames"):
+        assert text in result.output, result.output
