@@ -24,8 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from common import messages, topics
+from common.cpu_split import cpu_shares
 from common.transport import ZenohOptions, free_endpoint, open_session, reliable_publisher
-from services.worker import cpu_shares
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -1,4 +1,4 @@
-"""`tscl monitor`: watch a run's teacher decisions, episodes and learner metrics, live."""
+"""`tscl monitor`: watch a run's teacher decisions, episodes, learner metrics and workers, live."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import sys
 import threading
 
 from common import messages, topics
+from common.cpu_split import cpu_shares
 from common.transport import Rejections, ZenohOptions, decode_or_count, open_session
 
 log = logging.getLogger("tscl.monitor")
@@ -78,8 +79,6 @@ class View:
 def _workers_table(workers: dict[str, messages.Metrics]):
     """Each worker's rate and where its CPU goes (its cumulative `cpu/*` metrics)."""
     from rich.table import Table
-
-    from services.worker import cpu_shares
 
     table = Table(title="workers")
     for col in ("worker", "frames", "frames/s", "CPU-s / 1K frames", "collect", "transport", "rejected"):

@@ -15,18 +15,14 @@ import socket
 import threading
 import time
 import zlib
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 from common import messages, topics
+from common.cpu_split import CPU_PHASES, CpuSplit
 from common.model import ModelConfig
 from common.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session, reliable_publisher
 
 log = logging.getLogger("tscl.worker")
-
-CPU_PHASES = ("collect", "receive", "send")
-"""Parts of the worker's loop whose CPU it reports (`cpu/<phase>_s`, docs/metrics.md)."""
 
 
 def _default_id() -> str:
@@ -67,49 +63,6 @@ class WorkerConfig:
                 raise ValueError(f"worker.{name} must be in [{lo}, {hi}], got {getattr(self, name)}")
         if not self.sync_wait_s > 0:
             raise ValueError(f"worker.sync_wait_s must be > 0, got {self.sync_wait_s}")
-
-
-class CpuSplit:
-    """CPU seconds of this loop's thread per phase, and of the whole process, since `start`.
-
-    `time.thread_time` counts only this thread's CPU, so waiting for weights costs nothing; the
-    process's CPU beyond this thread is zenoh's own threads (network I/O and the inboxes'
-    callbacks). Reported as `cpu/*` metrics (docs/metrics.md); `tscl bench worker` reads them.
-    """
-
-    def __init__(self, phases: tuple[str, ...]):
-        self.spent = dict.fromkeys(phases, 0.0)
-        self._thread0 = self._process0 = 0.0
-
-    def start(self) -> None:
-        self.spent = dict.fromkeys(self.spent, 0.0)
-        self._thread0, self._process0 = time.thread_time(), time.process_time()
-
-    @contextmanager
-    def phase(self, name: str) -> Iterator[None]:
-        t = time.thread_time()
-        try:
-            yield
-        finally:
-            self.spent[name] += time.thread_time() - t
-
-    def values(self) -> dict[str, float]:
-        thread, process = time.thread_time() - self._thread0, time.process_time() - self._process0
-        return {**{f"cpu/{k}_s": v for k, v in self.spent.items()},
-                "cpu/loop_s": thread, "cpu/process_s": process}
-
-
-def cpu_shares(values: dict[str, float]) -> dict[str, float]:
-    """A worker's `cpu/*` metrics as shares of its process's CPU: collect, receive, send, zenoh
-    threads, the rest of the loop, and transport (receive + send + zenoh threads)."""
-    process = values["cpu/process_s"]
-    if not process > 0:
-        raise ValueError("no CPU time measured yet")
-    out = {p: values[f"cpu/{p}_s"] / process for p in CPU_PHASES}
-    out["zenoh_threads"] = (process - values["cpu/loop_s"]) / process
-    out["rest"] = (values["cpu/loop_s"] - sum(values[f"cpu/{p}_s"] for p in CPU_PHASES)) / process
-    out["transport"] = out["receive"] + out["send"] + out["zenoh_threads"]
-    return out
 
 
 def run(cfg: WorkerConfig, stop: threading.Event) -> int:
