@@ -22,12 +22,12 @@ class CpuSplit:
     callbacks).
     """
 
-    def __init__(self, phases: tuple[str, ...]):
-        self.spent = dict.fromkeys(phases, 0.0)
-        self._thread0 = self._process0 = 0.0
+    def __init__(self):
+        self.start()
 
     def start(self) -> None:
-        self.spent = dict.fromkeys(self.spent, 0.0)
+        """Count from now (what was spent before, such as waiting for the first weights, is dropped)."""
+        self.spent = dict.fromkeys(CPU_PHASES, 0.0)
         self._thread0, self._process0 = time.thread_time(), time.process_time()
 
     @contextmanager

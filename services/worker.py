@@ -18,7 +18,7 @@ import zlib
 from dataclasses import dataclass, field
 
 from common import messages, topics
-from common.cpu_split import CPU_PHASES, CpuSplit
+from common.cpu_split import CpuSplit
 from common.model import ModelConfig
 from common.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session, reliable_publisher
 
@@ -80,7 +80,7 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
     weights_inbox = Inbox(1, cfg.max_message_bytes)  # only the newest weights matter
     assign_inbox = Inbox(4096, 64 * 1024)
     adopted: list[messages.Weights] = []  # the last weights taken: they also say how the learner trains
-    cpu = CpuSplit(CPU_PHASES)
+    cpu = CpuSplit()
 
     def check_weights(w: messages.Weights) -> None:
         # The learner's versions never go backwards (it resumes from its high-water mark), so an

@@ -17,7 +17,7 @@ def spin(seconds: float) -> None:
 
 
 def test_phases_count_this_threads_cpu_and_not_its_waiting():
-    cpu = CpuSplit(CPU_PHASES)
+    cpu = CpuSplit()
     with cpu.phase("receive"):
         spin(0.05)  # before start: not counted
     cpu.start()
