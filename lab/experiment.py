@@ -30,6 +30,10 @@ evaluated on `final_episodes` held-out episodes of every subtask, greedy and sam
 (`final_eval.json`: the target on many more episodes than the curve's points, and what the
 curriculum learnt on the way), in a child process under SCHED_IDLE while runs train and at
 normal priority once none does.
+With a time box (`--within HOURS`), a run starts only if it is expected to finish within it, at
+the frames/s of the runs this command has measured, so that a campaign spread over sessions
+ends between runs rather than losing a part-trained one to a new machine (checkpoints are not
+committed); the command then exits, resumable like any stop.
 Several suites in one command (`tscl experiment trajectory=5 teacher=5 pacing=3 ordering=3`)
 run one after the other, so that a campaign is one resumable command.
 A run that a suite in the same `out` already finished with
@@ -54,6 +58,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 from common.runlog import whole_lines
 
@@ -408,15 +413,65 @@ def clear_attempt(run_dir: Path) -> bool:
     return bool(stale)
 
 
+class Pace:
+    """A command's time box: measures each run's frames/s (wall clock, start-up included) and
+    tells whether a run's frames left fit in the time that remains."""
+
+    MIN_S = 60.0
+    """Seconds a run must have trained before its own rate counts while it is still running."""
+
+    def __init__(self, hours: float | None, clock=time.monotonic):
+        if hours is not None and not hours > 0:
+            raise ValueError(f"--within must be > 0 hours, got {hours}")
+        self.clock = clock
+        self.deadline = None if hours is None else clock() + hours * 3600
+        self.done: list[float] = []  # frames/s of the runs trained to their end by this command
+        self.running: dict[str, tuple[float, int]] = {}  # run id -> (start, frames at start)
+        self.held: set[str] = set()  # runs not started for lack of time (logged once each)
+
+    def start(self, rid: str, frames: int) -> None:
+        self.running[rid] = (self.clock(), frames)
+
+    def _rate(self, rid: str, frames: int) -> float | None:
+        t0, f0 = self.running[rid]
+        elapsed = self.clock() - t0
+        return (frames - f0) / elapsed if elapsed > 0 and frames > f0 else None
+
+    def finish(self, rid: str, frames: int) -> None:
+        rate = self._rate(rid, frames)
+        if rate is not None:
+            self.done.append(rate)
+        del self.running[rid]
+
+    def rate(self, frames_now: dict[str, int]) -> float | None:
+        """Median frames/s of the finished runs, else of the running ones past MIN_S; None before any.
+        The lower median: a run that will not finish in the box costs more than one not started."""
+        rates = self.done or [r for rid, frames in frames_now.items()
+                              if self.clock() - self.running[rid][0] >= self.MIN_S
+                              and (r := self._rate(rid, frames)) is not None]
+        return sorted(rates)[(len(rates) - 1) // 2] if rates else None
+
+    def fits(self, frames_left: int, frames_now: Callable[[], dict[str, int]]) -> tuple[bool, float | None]:
+        """(whether a run with frames_left to train should start, the seconds it is expected to take),
+        given the running runs' frames so far. With no time box, or no rate measured yet, it starts."""
+        if self.deadline is None:
+            return True, None
+        rate = self.rate(frames_now())
+        if rate is None:
+            return True, None
+        seconds = frames_left / rate
+        return self.clock() + seconds <= self.deadline, seconds
+
+
 def _start(args: list[str], log_path: Path) -> subprocess.Popen:
     with open(log_path, "a") as out:
         return subprocess.Popen([sys.executable, "-m", "cli", *args], stdout=out, stderr=subprocess.STDOUT,
                                 env=dict(os.environ, PYTHONUNBUFFERED="1"))
 
 
-def run(cfg: ExperimentConfig, stop: threading.Event) -> int:
+def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) -> int:
     """Run (or resume) every run of the suite, `jobs` at a time, and evaluate each final checkpoint;
-    0 when all are done, 1 otherwise."""
+    0 when all are done, 1 otherwise (stopped, failed runs, or runs left out of the time box)."""
     from common.checkpoint import remove_stale_temps
     from common.lifecycle import lower_priority, restore_priority
 
@@ -442,25 +497,39 @@ def run(cfg: ExperimentConfig, stop: threading.Event) -> int:
             log.error("%s: trained, but no checkpoint.pt is left to evaluate on %d episodes", rid, cfg.final_episodes)
     log.info("suite %s: %d runs of %s frames, %d already done, %d final evaluations to do; %d at a time; folder %s",
              cfg.suite, len(specs), f"{specs[0].frames:,}", len(specs) - len(todo), len(finals), cfg.jobs, cfg.suite_dir)
+    pace = pace or Pace(None)
     active: dict[str, tuple[subprocess.Popen, RunSpec, float]] = {}
     evaluating: tuple[str, subprocess.Popen, float] | None = None
     lowered = False  # the final evaluation running is on idle CPU only
     last_status = time.monotonic()
     try:
-        while (todo or active or finals or evaluating) and not stop.is_set():
+        while ((todo and (active or not pace.held)) or active or finals or evaluating) and not stop.is_set():
             while todo and len(active) < cfg.jobs:
-                spec = todo.pop(0)
+                spec = todo[0]
                 run_dir = cfg.suite_dir / spec.id
+                start_frames = frames_so_far(run_dir) if (run_dir / "checkpoint.pt").exists() else 0
+                fits, seconds = pace.fits(spec.frames - start_frames,
+                                          lambda: {rid: frames_so_far(cfg.suite_dir / rid) for rid in active})
+                if not fits:
+                    if spec.id not in pace.held:
+                        pace.held.add(spec.id)
+                        log.info("not starting %s: %s frames left would take about %.0f min, past the time box",
+                                 spec.id, f"{spec.frames - start_frames:,}", seconds / 60)
+                    break
+                todo.pop(0)
+                pace.held.discard(spec.id)
                 resume = (run_dir / "checkpoint.pt").exists()
                 if not resume and clear_attempt(run_dir):
                     log.info("%s starts afresh: removed what an attempt without a checkpoint left", spec.id)
                 proc = _start(up_args(spec, cfg, run_dir, _free_port(), resume), run_dir / "up.log")
                 active[spec.id] = (proc, spec, time.monotonic())
+                pace.start(spec.id, start_frames)
                 log.info("started %s%s (pid %d)", spec.id, " (resuming)" if resume else "", proc.pid)
             for rid, (proc, spec, t0) in list(active.items()):
                 if proc.poll() is None:
                     continue
                 del active[rid]
+                pace.finish(rid, frames_so_far(cfg.suite_dir / rid))
                 if finished(cfg.suite_dir / rid, spec.frames):
                     log.info("finished %s in %.0f s", rid, time.monotonic() - t0)
                     if not final_evaluated(cfg.suite_dir / rid, cfg.final_episodes):
@@ -483,12 +552,12 @@ def run(cfg: ExperimentConfig, stop: threading.Event) -> int:
                 remove_stale_temps(cfg.suite_dir / rid / FINAL_NAME)
                 proc = _start(final_args(cfg.suite_dir / rid, cfg), cfg.suite_dir / rid / "final_eval.log")
                 # Only on CPU that training leaves idle while runs train; at full speed once none does.
-                priority = lower_priority(proc.pid) if todo or active else "normal priority"
+                priority = lower_priority(proc.pid) if active else "normal priority"
                 lowered = priority != "normal priority"
                 evaluating = (rid, proc, time.monotonic())
                 log.info("evaluating %s's final checkpoint on %d episodes per subtask and policy (pid %d, %s)",
                          rid, cfg.final_episodes, proc.pid, priority)
-            if evaluating is not None and lowered and not todo and not active:
+            if evaluating is not None and lowered and not active:
                 restore_priority(evaluating[1].pid)  # training is over: idle CPU could be none at all
                 lowered = False
                 log.info("no run is training: the final evaluation of %s is no longer on idle CPU only", evaluating[0])
@@ -511,8 +580,12 @@ def run(cfg: ExperimentConfig, stop: threading.Event) -> int:
                 log.warning("%s (pid %d) did not stop in 60 s: killing it", rid, proc.pid)
                 proc.kill()
                 proc.wait(5)
-    if stop.is_set() or todo or finals:
+    if stop.is_set() or finals or (todo and not pace.held):
         log.info("suite %s interrupted: run the same command again to resume", cfg.suite)
+        return 1
+    if todo:
+        log.info("suite %s: %d runs left out of the time box (%s): run the same command again to go on", cfg.suite,
+                 len(todo), ", ".join(s.id for s in todo))
         return 1
     if failed:
         log.error("suite %s: %d runs failed: %s (run the same command again to resume them)", cfg.suite, len(failed),
@@ -525,20 +598,22 @@ def run(cfg: ExperimentConfig, stop: threading.Event) -> int:
     return 1 if failed else 0
 
 
-def main(cfgs: list[ExperimentConfig]) -> int:
+def main(cfgs: list[ExperimentConfig], pace: Pace | None = None) -> int:
     """Run the suites one after the other (a campaign in one command); 0 when every run of every one is done.
 
     A suite with failed runs does not stop the next one (its shared runs are then trained
     there); a stop (SIGTERM, Ctrl-C) ends the whole command, and the same command resumes it.
+    So does the end of the time box (`pace`, over the whole command).
     """
     from common.lifecycle import setup_process
 
+    pace = pace or Pace(None)
     stop = setup_process("experiment", threads=1)
     if len(cfgs) > 1:
         log.info("campaign: %s, in this order", ", ".join(f"{c.suite} ({c.seeds} seed{'s' * (c.seeds != 1)})" for c in cfgs))
     status = 0
     for cfg in cfgs:
-        status = max(status, run(cfg, stop))
-        if stop.is_set():
+        status = max(status, run(cfg, stop, pace))
+        if stop.is_set() or pace.held:
             return 1
     return status

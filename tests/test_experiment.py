@@ -225,6 +225,7 @@ def test_runs_differing_in_seed_frames_curriculum_or_options_are_not_the_same_ru
     (["pacing", "--jobs", "0"], "--jobs must be >= 1"),
     (["pacing", "--scale", "0"], "--scale must be > 0"),
     (["pacing", "--only", "X"], "X not in suite pacing"),
+    (["pacing", "--within", "0"], "--within must be > 0 hours"),
 ])
 def test_bad_experiment_input_is_one_line_and_status_2(args, message, tmp_path):
     result = CliRunner().invoke(app, ["experiment", *args, "--out", str(tmp_path)])
@@ -326,6 +327,53 @@ def test_suites_given_together_run_in_order_and_share_their_runs(procs, tmp_path
     copied = out / "trajectory" / "baseline-s0"
     assert json.loads((copied / "experiment.json").read_text())["copied_from"] == "ordering/baseline-s0"
     assert ex.finished(copied, 5000) and ex.final_evaluated(copied, 3) and log.count("started baseline-s0") == 1
+
+
+class Clock:
+    def __init__(self):
+        self.t = 1000.0
+
+    def __call__(self):
+        return self.t
+
+
+def test_the_time_box_starts_a_run_only_if_its_frames_fit_at_the_measured_rate():
+    clock = Clock()
+    assert ex.Pace(None, clock).fits(10**9, dict) == (True, None)  # no time box
+    pace = ex.Pace(1.0, clock)  # an hour from now
+    assert pace.fits(10**9, dict) == (True, None)  # no rate measured yet: it starts
+    pace.start("a", 0)
+    clock.t += 30
+    assert pace.fits(10**9, lambda: {"a": 90_000}) == (True, None)  # a's own rate counts only after MIN_S
+    clock.t += 30
+    assert pace.fits(10**6, lambda: {"a": 180_000}) == (True, 10**6 / 3000)  # 3,000 frames/s so far
+    pace.start("b", 1_000_000)  # resumed at 1M frames
+    clock.t += 1000
+    pace.finish("a", 3_180_000)  # 3M frames in 1,060 s
+    pace.finish("b", 3_000_000)  # 2M frames in 1,000 s: the lower median is b's
+    left = 3600 - 1060
+    assert pace.fits(left * 2000, dict) == (True, left)
+    fits, seconds = pace.fits(left * 2000 + 2000, dict)
+    assert not fits and seconds == left + 1
+    with pytest.raises(ValueError, match="--within must be > 0 hours"):
+        ex.Pace(-1)
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(420)
+def test_a_run_that_would_not_fit_in_the_time_box_is_left_for_the_next_command(procs, tmp_path):
+    out = tmp_path / "exp"
+    args = ["ordering", "--out", str(out), *TINY[:-2], "--final-episodes", "0", "--only", "baseline", "--only", "anti",
+            "--no-plot"]
+    # A box of a second: the first run starts (nothing is measured yet), the second would not fit.
+    p = procs.start("experiment", *args, "--jobs", "1", "--within", "0.0003", name="boxed")
+    assert p.wait(200) == 1, procs.log(p)
+    assert "not starting anti-s0" in procs.log(p) and "1 runs left out of the time box (anti-s0)" in procs.log(p)
+    suite_dir = out / "ordering"
+    assert ex.finished(suite_dir / "baseline-s0", 5000) and not (suite_dir / "anti-s0" / "up.log").exists()
+    again = procs.start("experiment", *args, name="again")
+    assert again.wait(200) == 0, procs.log(again)
+    assert "1 already done" in procs.log(again) and ex.finished(suite_dir / "anti-s0", 5000)
 
 
 def test_a_run_started_afresh_does_not_append_to_an_earlier_attempt(tmp_path):
