@@ -441,26 +441,34 @@ def plot_segments(suite: dict, path: Path, policy: str = "sampled") -> Path | No
     return path
 
 
+def teacher_shares(suite: dict, name: str) -> tuple[float, np.ndarray, np.ndarray]:
+    """(the frames the teacher leads, its decisions per subtask and bin up to them, their share per bin)."""
+    h = _handover(suite, name)
+    end = suite["budget"] if h is None else h
+    counts = _condition_counts(suite, name)[:, :max(1, round(SHARE_BINS * end / suite["budget"]))]
+    return end, counts, counts / np.maximum(counts.sum(axis=0, keepdims=True), 1)
+
+
 def plot_teacher(suite: dict, path: Path) -> Path | None:
-    """Per teacher condition, the share of decisions choosing each subtask per frame bin, pooled over seeds."""
+    """Per teacher condition, the share of decisions choosing each subtask per frame bin, pooled
+    over seeds, up to the handover: after it every decision is the target, and drawn on one
+    colour scale with it the teacher's choices (shares of 0.05-0.3) would all look alike."""
     import matplotlib.pyplot as plt
 
     teachers = [c for c in suite["conditions"] if is_teacher(c)]
     if not teachers:
         return None
+    panels = [(c, _handover(suite, c["name"]), *teacher_shares(suite, c["name"])) for c in teachers]
+    vmax = max(max(float(share.max()) for *_, share in panels), 1e-9)  # one scale: the panels compare
     fig, axes = plt.subplots(len(teachers), 1, figsize=(10, 2.6 * len(teachers)), squeeze=False)
-    for ax, c in zip(axes[:, 0], teachers):
-        counts = _condition_counts(suite, c["name"])
-        share = counts / np.maximum(counts.sum(axis=0, keepdims=True), 1)
-        im = ax.imshow(share, aspect="auto", origin="lower", cmap="viridis", vmin=0, vmax=1,
-                       extent=(0, suite["budget"], -0.5, len(SUBTASK_ORDER) - 0.5), interpolation="nearest")
+    for ax, (c, h, end, counts, share) in zip(axes[:, 0], panels):
+        im = ax.imshow(share, aspect="auto", origin="lower", cmap="viridis", vmin=0, vmax=vmax,
+                       extent=(0, end, -0.5, len(SUBTASK_ORDER) - 0.5), interpolation="nearest")
         ax.set_yticks(range(len(SUBTASK_ORDER)), SUBTASK_ORDER, fontsize=7)
-        h = _handover(suite, c["name"])
-        if h is not None:
-            ax.axvline(h, color="white", linestyle="--", linewidth=1)
-        _frames_axis(ax, suite["budget"])
-        ax.set_title(f"{c['label']}: share of decisions per subtask ({int(counts.sum()):,} decisions)", fontsize=9)
-        fig.colorbar(im, ax=ax, fraction=0.03)
+        _frames_axis(ax, end)
+        until = "" if h is None else f" before {_short_frames(h)}; after it, the target only"
+        ax.set_title(f"{c['label']}: share of decisions per subtask ({int(counts.sum()):,} decisions{until})", fontsize=9)
+        fig.colorbar(im, ax=ax, fraction=0.03, label="share")
     axes[-1, 0].set_xlabel("learner frames")
     fig.tight_layout()
     fig.savefig(path, dpi=110, bbox_inches="tight")

@@ -94,6 +94,10 @@ def test_teacher_choices_are_summarised_to_a_small_file_that_a_clone_plots_from(
     assert counts[m3s3, :first_target_bin - 1].sum() == 0 and counts[:, first_target_bin:].sum() == counts[m3s3, first_target_bin:].sum()
     assert counts[plots.SUBTASK_ORDER.index("M1S1")].sum() == counts[plots.SUBTASK_ORDER.index("M2S1")].sum() > 0
     assert next(r for r in suite["runs"] if r["id"] == "baseline-s0")["decision_counts"] is None  # not a teacher
+    # The figure shows the teacher's lead only (after it, every decision is the target): a third each.
+    end, lead, share = plots.teacher_shares(suite, "online")
+    assert end == handover and lead.shape == (9, round(plots.SHARE_BINS * handover / suite["budget"]))
+    assert lead[m3s3].sum() == 0 and np.allclose(share.sum(axis=0)[lead.sum(axis=0) > 0], 1) and share.max() < 0.7
     shares = suite_dir / "online-s0" / plots.SHARES_NAME
     assert shares.stat().st_size < 5_000
     # A clone has the summaries, not the logs: the same counts, the same figure.
