@@ -210,6 +210,7 @@ def bench_worker(
     frames_per_env: Annotated[int, typer.Option(help="Steps per environment in a rollout.")] = 5,
     frames: Annotated[int, typer.Option(help="Frames per repeat.")] = 50_000,
     repeats: Annotated[int, typer.Option(help="Repeats of the worker and the peer, alternating; medians are shown.")] = 3,
+    tcp: Annotated[bool, typer.Option("--tcp", help="Also measure the worker with zenoh's shared memory off, every payload through TCP (a worker on another host).")] = False,
     json_out: Annotated[bool, typer.Option("--json", help="Print the figures as one JSON line instead of tables.")] = False,
 ) -> None:
     """A worker's CPU per frame and its split (collection, messages, zenoh), vs the same collection in one process."""
@@ -219,7 +220,8 @@ def bench_worker(
     from lab.bench_worker import BenchWorkerConfig, run as measure
 
     with _CliError():
-        cfg = BenchWorkerConfig(subtask=subtask, envs=envs, frames_per_env=frames_per_env, frames=frames, repeats=repeats)
+        cfg = BenchWorkerConfig(subtask=subtask, envs=envs, frames_per_env=frames_per_env, frames=frames, repeats=repeats,
+                                tcp=tcp)
     load = os.getloadavg()[0]
     results = measure(cfg)
     loads = f"load average {load:.1f} -> {os.getloadavg()[0]:.1f}"
@@ -229,22 +231,27 @@ def bench_worker(
     from rich.console import Console
     from rich.table import Table
 
-    w, p = results["worker"], results["peer"]
+    p = results["peer"]
+    workers = {"worker over zenoh (sync rounds)": results["worker"]}
+    if tcp:
+        workers["worker, shared memory off"] = results["worker_tcp"]
     table = Table(title=f"a worker in sync rounds over zenoh vs the same collection in one process: {subtask}, {envs} envs x "
                         f"{frames_per_env} steps, {frames:,} frames, median of {repeats}; {loads}")
     for column in ("system", "frames/s", "CPU-s / 1K frames", "CPU vs peer"):
         table.add_column(column, justify="left" if column == "system" else "right")
-    table.add_row("worker over zenoh (sync rounds)", f"{w['fps']:,.0f}", f"{w['cpu_s_per_kframe']:.3f}",
-                  f"{w['cpu_s_per_kframe'] / p['cpu_s_per_kframe']:.2f}x")
+    for name, w in workers.items():
+        table.add_row(name, f"{w['fps']:,.0f}", f"{w['cpu_s_per_kframe']:.3f}", f"{w['cpu_s_per_kframe'] / p['cpu_s_per_kframe']:.2f}x")
     table.add_row("in-process peer (no messages)", f"{p['fps']:,.0f}", f"{p['cpu_s_per_kframe']:.3f}", "1.00x")
     split = Table(title=f"the worker's CPU: share, and ms per rollout of {envs * frames_per_env} frames")
     split.add_column("")
     parts = ("collect", "receive", "send", "zenoh_threads", "rest", "transport")
     for column in parts:
         split.add_column(column.replace("_", " "), justify="right")
-    split.add_row("share", *(f"{100 * w[f'{k}_share']:.1f}%" for k in parts))
-    per_rollout = w["cpu_s_per_kframe"] * envs * frames_per_env  # CPU-s per 1K frames -> ms per rollout
-    split.add_row("ms", *(f"{w[f'{k}_share'] * per_rollout:.2f}" for k in parts))
+    for name, w in workers.items():
+        what = ", TCP" if w is results.get("worker_tcp") else ""
+        per_rollout = w["cpu_s_per_kframe"] * envs * frames_per_env  # CPU-s per 1K frames -> ms per rollout
+        split.add_row(f"share{what}", *(f"{100 * w[f'{k}_share']:.1f}%" for k in parts))
+        split.add_row(f"ms{what}", *(f"{w[f'{k}_share'] * per_rollout:.2f}" for k in parts))
     Console().print(table)
     Console().print(split)
 

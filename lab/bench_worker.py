@@ -11,6 +11,11 @@ zenoh's own threads; transport is the last three.
 The peer is the same collection in one process with no messages (a `Policy` and `EnvSlots`,
 the weights loaded from a state_dict before each rollout, as `lab/local.py` does), measured in
 the same run: the worker's CPU per frame over the peer's is what the wire costs on top.
+
+On one host zenoh moves every payload over 3 KB through shared memory (its default
+`transport/shared_memory`, with `transport_optimization`): the TCP link carries a reference.
+`tcp` measures the worker again with shared memory off in both sessions, every byte through
+the socket, which is what a worker on another host pays.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import queue
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +46,8 @@ class BenchWorkerConfig:
     """Frames per repeat."""
     repeats: int = 3
     """Repeats of the worker and of the peer, alternating; figures are medians."""
+    tcp: bool = False
+    """Also measure the worker with zenoh's shared memory off (every payload through TCP)."""
 
     def __post_init__(self) -> None:
         from common.subtasks import DEFAULT_GRID
@@ -59,12 +67,25 @@ def initial_params() -> dict:
     return parameters_to_arrays(ACModel(ModelConfig()))
 
 
-def measure_worker(cfg: BenchWorkerConfig, params: dict) -> dict[str, float]:
+NO_SHARED_MEMORY = "{transport: {shared_memory: {enabled: false}}}\n"
+"""A zenoh config with shared memory off: every payload goes through the TCP link."""
+
+
+def measure_worker(cfg: BenchWorkerConfig, params: dict, shared_memory: bool = True) -> dict[str, float]:
     """One worker process over a real zenoh session, in sync rounds with this process, until cfg.frames."""
+    with tempfile.TemporaryDirectory() as tmp:
+        config = None
+        if not shared_memory:
+            config = Path(tmp) / "zenoh.json5"
+            config.write_text(NO_SHARED_MEMORY)
+        return _measure_worker(cfg, params, config)
+
+
+def _measure_worker(cfg: BenchWorkerConfig, params: dict, config: Path | None) -> dict[str, float]:
     endpoint, run = free_endpoint(), "benchworker"
     arrived: queue.Queue = queue.Queue()
     last_metrics: list[messages.Metrics] = []
-    with open_session(ZenohOptions(mode="router", listen=(endpoint,))) as session:
+    with open_session(ZenohOptions(mode="router", listen=(endpoint,), config_file=config and str(config))) as session:
         session.declare_subscriber(topics.trajectories(run, "*"), lambda s: arrived.put(s.payload.to_bytes()))
         session.declare_subscriber(topics.worker_metrics(run, "*"), lambda s: last_metrics.append(
             messages.decode(s.payload.to_bytes(), messages.Metrics)))
@@ -76,7 +97,8 @@ def measure_worker(cfg: BenchWorkerConfig, params: dict) -> dict[str, float]:
 
         worker = subprocess.Popen(
             [sys.executable, "-m", "cli", "worker", "--connect", endpoint, "--run", run, "--id", "bench",
-             "--envs", str(cfg.envs), "--subtask", cfg.subtask, "--frames", str(cfg.frames)],
+             "--envs", str(cfg.envs), "--subtask", cfg.subtask, "--frames", str(cfg.frames),
+             *(["--zenoh-config", str(config)] if config else [])],
             cwd=Path(__file__).resolve().parents[1], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         try:
             version, t0 = 0, None
@@ -128,11 +150,14 @@ def measure_peer(cfg: BenchWorkerConfig, params: dict) -> dict[str, float]:
 
 
 def run(cfg: BenchWorkerConfig) -> dict[str, dict[str, float]]:
-    """Medians over cfg.repeats of the worker and the peer, measured alternately."""
+    """Medians over cfg.repeats of the worker (and with cfg.tcp, "worker_tcp": shared memory off)
+    and the peer, measured alternately."""
     params = initial_params()
-    rows: dict[str, list[dict]] = {"worker": [], "peer": []}
+    rows: dict[str, list[dict]] = {"worker": [], **({"worker_tcp": []} if cfg.tcp else {}), "peer": []}
     for _ in range(cfg.repeats):
         rows["worker"].append(measure_worker(cfg, params))
+        if cfg.tcp:
+            rows["worker_tcp"].append(measure_worker(cfg, params, shared_memory=False))
         rows["peer"].append(measure_peer(cfg, params))
     return {name: {k: statistics.median(r[k] for r in rs) for k in rs[0]} for name, rs in rows.items()}
 

@@ -42,7 +42,17 @@ def test_the_command_prints_both_systems_and_the_split():
 
     from cli import app
 
-    result = CliRunner().invoke(app, ["bench", "worker", "--envs", "2", "--frames", "200", "--repeats", "1"])
+    result = CliRunner().invoke(app, ["bench", "worker", "--envs", "2", "--frames", "200", "--repeats", "1", "--tcp"])
     assert result.exit_code == 0, result.output
-    for text in ("worker over zenoh", "in-process peer", "CPU vs peer", "transport", "ms per rollout of 10 frames"):
+    for text in ("worker over zenoh", "worker, shared memory off", "in-process peer", "CPU vs peer", "transport",
+                 "ms per rollout of 10 frames", "share, TCP", "ms, TCP"):
         assert text in result.output, result.output
+
+
+def test_a_worker_with_shared_memory_off_runs_the_same_rounds():
+    # the config file reaches both sessions: a worker that refused it would not run at all
+    cfg = BenchWorkerConfig(envs=2, frames_per_env=5, frames=200, repeats=1)
+    from lab.bench_worker import initial_params
+
+    w = measure_worker(cfg, initial_params(), shared_memory=False)
+    assert w["frames"] == 200 and w["receive_share"] > 0 and w["zenoh_threads_share"] >= 0
