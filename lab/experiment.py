@@ -463,6 +463,12 @@ class Pace:
         return self.clock() + seconds <= self.deadline, seconds
 
 
+def training_ahead(active: dict, todo: list, pace: Pace) -> bool:
+    """Whether runs train now or will start (not held by the time box): a final evaluation then
+    takes idle CPU only. Between one run's end and the next's start, `active` alone is empty."""
+    return bool(active) or (bool(todo) and not pace.held)
+
+
 def _start(args: list[str], log_path: Path) -> subprocess.Popen:
     with open(log_path, "a") as out:
         return subprocess.Popen([sys.executable, "-m", "cli", *args], stdout=out, stderr=subprocess.STDOUT,
@@ -552,12 +558,12 @@ def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) 
                 remove_stale_temps(cfg.suite_dir / rid / FINAL_NAME)
                 proc = _start(final_args(cfg.suite_dir / rid, cfg), cfg.suite_dir / rid / "final_eval.log")
                 # Only on CPU that training leaves idle while runs train; at full speed once none does.
-                priority = lower_priority(proc.pid) if active else "normal priority"
+                priority = lower_priority(proc.pid) if training_ahead(active, todo, pace) else "normal priority"
                 lowered = priority != "normal priority"
                 evaluating = (rid, proc, time.monotonic())
                 log.info("evaluating %s's final checkpoint on %d episodes per subtask and policy (pid %d, %s)",
                          rid, cfg.final_episodes, proc.pid, priority)
-            if evaluating is not None and lowered and not active:
+            if evaluating is not None and lowered and not training_ahead(active, todo, pace):
                 restore_priority(evaluating[1].pid)  # training is over: idle CPU could be none at all
                 lowered = False
                 log.info("no run is training: the final evaluation of %s is no longer on idle CPU only", evaluating[0])

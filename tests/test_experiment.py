@@ -359,6 +359,16 @@ def test_the_time_box_starts_a_run_only_if_its_frames_fit_at_the_measured_rate()
         ex.Pace(-1)
 
 
+def test_a_final_evaluation_is_on_idle_cpu_while_runs_train_or_are_about_to_start():
+    pace = ex.Pace(1.0)
+    assert ex.training_ahead({"a": None}, [], pace)
+    # A pair of runs has just ended and the next two start in the loop's next pass: still idle CPU.
+    assert ex.training_ahead({}, ["b"], pace)
+    assert not ex.training_ahead({}, [], pace)
+    pace.held.add("b")  # the next run waits for another command: nothing trains any more
+    assert not ex.training_ahead({}, ["b"], pace) and ex.training_ahead({"a": None}, ["b"], pace)
+
+
 @pytest.mark.integration
 @pytest.mark.timeout(420)
 def test_a_run_that_would_not_fit_in_the_time_box_is_left_for_the_next_command(procs, tmp_path):
