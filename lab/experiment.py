@@ -509,7 +509,7 @@ def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) 
     lowered = False  # the final evaluation running is on idle CPU only
     last_status = time.monotonic()
     try:
-        while ((todo and (active or not pace.held)) or active or finals or evaluating) and not stop.is_set():
+        while (training_ahead(active, todo, pace) or finals or evaluating) and not stop.is_set():
             while todo and len(active) < cfg.jobs:
                 spec = todo[0]
                 run_dir = cfg.suite_dir / spec.id
