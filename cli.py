@@ -688,10 +688,11 @@ def experiment(
     plot: Annotated[bool, typer.Option("--plot/--no-plot", help="Plot the suite when every run is done.")] = True,
     reuse: Annotated[bool, typer.Option("--reuse/--no-reuse", help="Copy a finished identical run of another suite in OUT (the baseline, manual B) instead of training it again.")] = True,
     config: ConfigOpt = None,
-    within: Annotated[Optional[float], typer.Option("--within", metavar="HOURS", help="Time box: start a run only if it is expected to finish within HOURS of now (at the frames/s measured so far), then exit; run again to go on.")] = None,
+    within: Annotated[Optional[float], typer.Option("--within", metavar="HOURS", help="Time box: start a run only if it is expected to finish within HOURS of now (at the frames/s measured so far, or else of the last runs finished in OUT), then exit; run again to go on.")] = None,
 ):
     """Run the paper's comparisons over seeds, one suite after the other (resumable: run it again to continue), and plot each."""
     from lab import experiment as experiment_service
+    from lab import progress as progress_lab
 
     with _CliError():
         cfgs = [experiment_service.ExperimentConfig(
@@ -699,7 +700,8 @@ def experiment(
             workers=workers, envs_per_worker=envs_per_worker, mode=mode, eval_episodes=eval_episodes,
             final_episodes=final_episodes, config=_str(config), plot=plot, reuse=reuse)
             for name, n in experiment_service.parse_suites(suite, default_seeds=seeds)]
-        pace = experiment_service.Pace(within)
+        # Until this command has measured a rate, the last runs finished in OUT say what one takes.
+        pace = experiment_service.Pace(within, prior=progress_lab.finished_run_rates(out) if within else ())
     with _CliError():
         raise typer.Exit(experiment_service.main(cfgs, pace))
 

@@ -58,7 +58,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterable
 
 from common.runlog import whole_lines
 
@@ -420,11 +420,12 @@ class Pace:
     MIN_S = 60.0
     """Seconds a run must have trained before its own rate counts while it is still running."""
 
-    def __init__(self, hours: float | None, clock=time.monotonic):
+    def __init__(self, hours: float | None, clock=time.monotonic, prior: Iterable[float] = ()):
         if hours is not None and not hours > 0:
             raise ValueError(f"--within must be > 0 hours, got {hours}")
         self.clock = clock
         self.deadline = None if hours is None else clock() + hours * 3600
+        self.prior = list(prior)  # frames/s of runs finished before this command (another session's)
         self.done: list[float] = []  # frames/s of the runs trained to their end by this command
         self.running: dict[str, tuple[float, int]] = {}  # run id -> (start, frames at start)
         self.held: set[str] = set()  # runs not started for lack of time (logged once each)
@@ -444,16 +445,17 @@ class Pace:
         del self.running[rid]
 
     def rate(self, frames_now: dict[str, int]) -> float | None:
-        """Median frames/s of the finished runs, else of the running ones past MIN_S; None before any.
-        The lower median: a run that will not finish in the box costs more than one not started."""
+        """Median frames/s of the runs this command finished, else of its running ones past MIN_S,
+        else of the prior runs; None with none of them. The lower median: a run that will not finish
+        in the box costs more than one not started."""
         rates = self.done or [r for rid, frames in frames_now.items()
                               if self.clock() - self.running[rid][0] >= self.MIN_S
-                              and (r := self._rate(rid, frames)) is not None]
+                              and (r := self._rate(rid, frames)) is not None] or self.prior
         return sorted(rates)[(len(rates) - 1) // 2] if rates else None
 
     def fits(self, frames_left: int, frames_now: Callable[[], dict[str, int]]) -> tuple[bool, float | None]:
         """(whether a run with frames_left to train should start, the seconds it is expected to take),
-        given the running runs' frames so far. With no time box, or no rate measured yet, it starts."""
+        given the running runs' frames so far. With no time box, or no rate known yet, it starts."""
         if self.deadline is None:
             return True, None
         rate = self.rate(frames_now())

@@ -95,6 +95,25 @@ def _copied(run_dir: Path) -> bool:
         return False
 
 
+def _training(rows: list[tuple[float, int]]) -> tuple[int, list[tuple[float, float]]]:
+    """Frames gained between consecutive rows less than GAP_S apart, and the intervals they took."""
+    frames, intervals = 0, []
+    for (t0, f0), (t1, f1) in zip(rows, rows[1:]):
+        if 0 < t1 - t0 <= GAP_S and f1 > f0:
+            frames += f1 - f0
+            intervals.append((t0, t1))
+    return frames, intervals
+
+
+def _union(intervals: list[tuple[float, float]]) -> float:
+    busy, end = 0.0, -float("inf")
+    for t0, t1 in sorted(intervals):
+        if t1 > end:
+            busy += t1 - max(t0, end)
+            end = t1
+    return busy
+
+
 def throughput(out: Path, hours: float, now: float | None = None) -> dict:
     """Frames trained per second of training over the last `hours`, all runs under `out` together."""
     now = time.time() if now is None else now
@@ -104,14 +123,29 @@ def throughput(out: Path, hours: float, now: float | None = None) -> dict:
     for path in Path(out).glob("*/*/learner_metrics.csv"):
         if path.stat().st_mtime < since or _copied(path.parent):
             continue  # a copy of another suite's run holds that run's rows: counted once, there
-        rows = _rows(path, since)
-        for (t0, f0), (t1, f1) in zip(rows, rows[1:]):
-            if 0 < t1 - t0 <= GAP_S and f1 > f0:
-                frames += f1 - f0
-                intervals.append((t0, t1))
-    busy, end = 0.0, -float("inf")
-    for t0, t1 in sorted(intervals):  # the union's length
-        if t1 > end:
-            busy += t1 - max(t0, end)
-            end = t1
+        gained, spans = _training(_rows(path, since))
+        frames += gained
+        intervals += spans
+    busy = _union(intervals)
     return {"frames": frames, "training_s": busy, "fps": frames / busy if busy else 0.0, "hours": hours}
+
+
+def finished_run_rates(out: Path, last: int = 4) -> list[float]:
+    """Frames/s of each of the `last` runs finished under `out` (the latest by their last row),
+    over its own training time, with whatever ran beside it: what a run here is likely to take."""
+    rates = []
+    paths = sorted(Path(out).glob("*/*/learner_metrics.csv"), key=lambda p: p.stat().st_mtime, reverse=True)
+    for path in paths:
+        if len(rates) == last:
+            break
+        run_dir = path.parent
+        try:
+            budget = int(json.loads((run_dir / ex.SPEC_NAME).read_text())["frames"])
+        except (OSError, ValueError, TypeError, KeyError):
+            continue
+        if _copied(run_dir) or not ex.finished(run_dir, budget):
+            continue
+        frames, intervals = _training(_rows(path, 0.0))
+        if frames:
+            rates.append(frames / _union(intervals))
+    return rates

@@ -359,6 +359,17 @@ def test_the_time_box_starts_a_run_only_if_its_frames_fit_at_the_measured_rate()
         ex.Pace(-1)
 
 
+def test_before_it_measures_a_rate_the_time_box_goes_by_the_runs_finished_before():
+    clock = Clock()
+    pace = ex.Pace(1.0, clock, prior=[1000, 3000, 2000, 4000])
+    assert pace.fits(3600 * 2000, dict) == (True, 3600)  # the lower median of the prior runs
+    assert not pace.fits(3600 * 2000 + 2000, dict)[0]
+    pace.start("a", 0)
+    clock.t += 100
+    assert pace.fits(10**6, lambda: {"a": 500_000}) == (True, 200)  # this command's own rate comes first
+    assert ex.Pace(1.0, clock, prior=[]).fits(10**12, dict) == (True, None)
+
+
 def test_a_final_evaluation_is_on_idle_cpu_while_runs_train_or_are_about_to_start():
     pace = ex.Pace(1.0)
     assert ex.training_ahead({"a": None}, [], pace)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 
 import pytest
@@ -63,6 +64,29 @@ def test_throughput_is_frames_over_the_time_some_run_was_training(tmp_path):
     assert rate["frames"] == 100_000 + 50_000 + 50_000
     assert rate["fps"] == pytest.approx(200_000 / 150)
     assert progress.throughput(tmp_path, hours=0.1, now=now)["frames"] == 50_000  # the last 6 minutes only
+
+
+def test_the_rates_of_the_last_finished_runs_are_each_over_its_own_training_time(tmp_path):
+    budget = 200_000
+    now = time.time()
+    runs = {"A-s0": 1000, "B-s0": 2000, "C-s0": 4000, "baseline-s1": 500}  # frames/s, oldest first
+    for age, (rid, fps) in enumerate(reversed(runs.items())):
+        run = tmp_path / "trajectory" / rid
+        rows = [(now - 10_000 + s, fps * s) for s in range(50)]
+        rows += [(now - 5_000 + s, fps * (50 + s)) for s in range(budget // fps - 49)]  # resumed after a stop
+        learner_rows(run, rows)
+        finish(run, budget)
+        (run / "experiment.json").write_text(json.dumps({"frames": budget}))
+        os.utime(run / "learner_metrics.csv", (now - age, now - age))
+    learner_rows(tmp_path / "trajectory" / "C-s1", [(now, 0), (now + 1, 9000)])  # under way: not finished
+    (tmp_path / "trajectory" / "C-s1" / "experiment.json").write_text(json.dumps({"frames": budget}))
+    copy = tmp_path / "ordering" / "regular-s0"  # a copy: its rows are another run's
+    learner_rows(copy, [(now, 0), (now + 1, 9000)])
+    finish(copy, budget)
+    (copy / "experiment.json").write_text(json.dumps({"frames": budget, "copied_from": "trajectory/B-s0"}))
+    os.utime(copy / "learner_metrics.csv", (now + 5, now + 5))
+    assert progress.finished_run_rates(tmp_path, last=3) == pytest.approx([500, 4000, 2000])  # the stop does not count
+    assert progress.finished_run_rates(tmp_path / "nothing") == []
 
 
 def test_tscl_progress_prints_runs_frames_and_time_left(tmp_path):
