@@ -458,15 +458,15 @@ def plot_teacher(suite: dict, path: Path) -> Path | None:
     teachers = [c for c in suite["conditions"] if is_teacher(c)]
     if not teachers:
         return None
-    panels = [(c, _handover(suite, c["name"]), *teacher_shares(suite, c["name"])) for c in teachers]
+    panels = [(c, *teacher_shares(suite, c["name"])) for c in teachers]
     vmax = max(max(float(share.max()) for *_, share in panels), 1e-9)  # one scale: the panels compare
     fig, axes = plt.subplots(len(teachers), 1, figsize=(10, 2.6 * len(teachers)), squeeze=False)
-    for ax, (c, h, end, counts, share) in zip(axes[:, 0], panels):
+    for ax, (c, end, counts, share) in zip(axes[:, 0], panels):
         im = ax.imshow(share, aspect="auto", origin="lower", cmap="viridis", vmin=0, vmax=vmax,
                        extent=(0, end, -0.5, len(SUBTASK_ORDER) - 0.5), interpolation="nearest")
         ax.set_yticks(range(len(SUBTASK_ORDER)), SUBTASK_ORDER, fontsize=7)
         _frames_axis(ax, end)
-        until = "" if h is None else f" before {_short_frames(h)}; after it, the target only"
+        until = f" before {_short_frames(end)}; after it, the target only" if end < suite["budget"] else ""
         ax.set_title(f"{c['label']}: share of decisions per subtask ({int(counts.sum()):,} decisions{until})", fontsize=9)
         fig.colorbar(im, ax=ax, fraction=0.03, label="share")
     axes[-1, 0].set_xlabel("learner frames")
