@@ -232,14 +232,15 @@ def bench_worker(
     from rich.table import Table
 
     p = results["peer"]
-    workers = {"worker over zenoh (sync rounds)": results["worker"]}
+    # (row name, short label in the CPU split, result)
+    workers = [("worker over zenoh (sync rounds)", "", results["worker"])]
     if tcp:
-        workers["worker, shared memory off"] = results["worker_tcp"]
+        workers.append(("worker, shared memory off", ", TCP", results["worker_tcp"]))
     table = Table(title=f"a worker in sync rounds over zenoh vs the same collection in one process: {subtask}, {envs} envs x "
                         f"{frames_per_env} steps, {frames:,} frames, median of {repeats}; {loads}")
     for column in ("system", "frames/s", "CPU-s / 1K frames", "CPU vs peer"):
         table.add_column(column, justify="left" if column == "system" else "right")
-    for name, w in workers.items():
+    for name, _, w in workers:
         table.add_row(name, f"{w['fps']:,.0f}", f"{w['cpu_s_per_kframe']:.3f}", f"{w['cpu_s_per_kframe'] / p['cpu_s_per_kframe']:.2f}x")
     table.add_row("in-process peer (no messages)", f"{p['fps']:,.0f}", f"{p['cpu_s_per_kframe']:.3f}", "1.00x")
     split = Table(title=f"the worker's CPU: share, and ms per rollout of {envs * frames_per_env} frames")
@@ -247,8 +248,7 @@ def bench_worker(
     parts = ("collect", "receive", "send", "zenoh_threads", "rest", "transport")
     for column in parts:
         split.add_column(column.replace("_", " "), justify="right")
-    for name, w in workers.items():
-        what = ", TCP" if w is results.get("worker_tcp") else ""
+    for _, what, w in workers:
         per_rollout = w["cpu_s_per_kframe"] * envs * frames_per_env  # CPU-s per 1K frames -> ms per rollout
         split.add_row(f"share{what}", *(f"{100 * w[f'{k}_share']:.1f}%" for k in parts))
         split.add_row(f"ms{what}", *(f"{w[f'{k}_share'] * per_rollout:.2f}" for k in parts))
