@@ -13,8 +13,9 @@ initial weights and the evaluation seeds):
 
 "X outperforms Y" is a paired t-test of X - Y; "X matches Y" is a paired equivalence test
 (TOST) within `MARGIN`. The p-values of a suite's findings are corrected together (Holm).
-Verdicts: *reproduced* (significant in the paper's direction; equivalent for a match),
-*opposite* (significant the other way; for a match, a significant difference), *not
+Verdicts: *reproduced* (significant in the paper's direction; equivalent for a match, even
+where a difference smaller than the margin is also significant), *opposite* (significant the
+other way; for a match, a significant difference not shown equivalent), *not
 reproduced* (no significant difference where the paper has one), *inconclusive* (a match
 neither shown nor refuted), and *not yet* while fewer than `stats.MIN_SEEDS` (3) seeds are paired.
 """
@@ -105,9 +106,11 @@ def _verdict(claim: Claim, comps: list[dict], n: int) -> str:
         if any(c["diff"].diff < 0 for c in differs):
             return "opposite"
         return "reproduced" if len(differs) == len(comps) else "not reproduced"
-    if differs:
-        return "opposite (they differ)"
-    return "reproduced" if all(c["equiv_holm"] < ALPHA for c in comps) else "inconclusive (neither equal nor different)"
+    # Equal within the margin is what "matches" claims: a difference shown but smaller than the
+    # margin (enough seeds detect any) does not refute it.
+    if all(c["equiv_holm"] < ALPHA for c in comps):
+        return "reproduced" + (" (a difference within the margin)" if differs else "")
+    return "opposite (they differ)" if differs else "inconclusive (neither equal nor different)"
 
 
 def _seeds(n: int) -> str:

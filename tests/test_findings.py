@@ -56,6 +56,18 @@ def test_teachers_match_manual_b_only_when_equal_within_the_margin(tmp_path):
     assert all(v[f"the {t} teacher outperforms the baseline"] == "reproduced" for t in ("online", "window", "sampling"))
 
 
+@pytest.mark.parametrize("diff_holm, equiv_holm, verdict", [
+    (0.5, 0.01, "reproduced"),
+    (0.01, 0.01, "reproduced (a difference within the margin)"),  # shown different, and by less than the margin
+    (0.01, 0.5, "opposite (they differ)"),
+    (0.5, 0.5, "inconclusive (neither equal nor different)"),
+])
+def test_a_match_is_judged_by_equivalence_first(diff_holm, equiv_holm, verdict):
+    claim = findings.Claim("x matches y", "matches", "x", ("y",))
+    comp = {"than": "y", "n": 5, "diff": None, "diff_holm": diff_holm, "equiv_holm": equiv_holm}
+    assert findings._verdict(claim, [comp], 5) == verdict
+
+
 def test_no_verdict_before_three_paired_seeds(tmp_path):
     v = verdicts(tmp_path, "trajectory", {"baseline": 0.6, "A": 0.4, "B": 0.2, "C": 0.45}, seeds=2)
     assert set(v.values()) == {"not yet (2 seeds paired; a verdict needs 3)"}
