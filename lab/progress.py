@@ -140,10 +140,11 @@ def finished_run_rates(out: Path, last: int = 4) -> list[float]:
             break
         run_dir = path.parent
         try:
-            budget = int(json.loads((run_dir / ex.SPEC_NAME).read_text())["frames"])
+            record = json.loads((run_dir / ex.SPEC_NAME).read_text())
+            budget = int(record["frames"])
         except (OSError, ValueError, TypeError, KeyError):
             continue
-        if _copied(run_dir) or not ex.finished(run_dir, budget):
+        if "copied_from" in record or not ex.finished(run_dir, budget):
             continue
         frames, intervals = _training(_rows(path, 0.0))
         if frames:
