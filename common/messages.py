@@ -1,15 +1,17 @@
 """Wire messages (SPEC section 6): typed dataclasses with one msgpack encode/decode place.
 
 Every payload is a msgpack map with `v` (SCHEMA_VERSION) and `kind`. Arrays travel as maps
-`{"dtype": str, "shape": [int, ...], "data": bytes}` (C order, little-endian). Nothing is
-pickled. `decode` validates everything it reads (types, ranges, dtypes, shapes, sizes,
-finiteness) and raises `MessageError` naming the first problem; receivers count and log it
+`{"dtype": str, "shape": [int, ...], "data": bytes}` (C order, little-endian); a weights
+message packs all its parameters into one such array (`encode_params`). Nothing is pickled.
+`decode` validates everything it reads (types, ranges, dtypes, shapes, sizes, finiteness)
+and raises `MessageError` naming the first problem; receivers count and log it
 and keep running. Unknown extra keys are ignored so that the schema can grow.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import math
 import zlib
@@ -22,7 +24,7 @@ import numpy as np
 from common import topics
 from common.rollout import Rollout
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 MAX_NAME = 64
 MAX_MAP_ENTRIES = 256
 _ALLOWED_DTYPES = {"uint8", "int32", "int64", "float32", "bool"}
@@ -123,10 +125,7 @@ def decode_array(x: Any, dtype: str | None = None, ndim: int | None = None) -> n
     dt, shape, data = x["dtype"], x["shape"], x["data"]
     if dt not in _ALLOWED_DTYPES or (dtype is not None and dt != dtype):
         raise MessageError(f"array dtype {_show(dt)} not allowed here; expected {dtype or sorted(_ALLOWED_DTYPES)}")
-    if not isinstance(shape, list) or len(shape) > 8 or not all(
-        isinstance(n, int) and not isinstance(n, bool) and 0 <= n <= 2**31 for n in shape
-    ):
-        raise MessageError(f"array shape must be a list of at most 8 non-negative integers, got {_show(shape)}")
+    _shape(shape, "array shape")
     if ndim is not None and len(shape) != ndim:
         raise MessageError(f"array must have {ndim} dimensions, got shape {shape}")
     if not isinstance(data, bytes):
@@ -138,6 +137,14 @@ def decode_array(x: Any, dtype: str | None = None, ndim: int | None = None) -> n
     if a.dtype.kind == "f" and not np.isfinite(a).all():
         raise MessageError("array contains NaN or infinity")
     return a
+
+
+def _shape(x: Any, what: str) -> list[int]:
+    if not isinstance(x, list) or len(x) > 8 or not all(
+        isinstance(n, int) and not isinstance(n, bool) and 0 <= n <= 2**31 for n in x
+    ):
+        raise MessageError(f"{what} must be a list of at most 8 non-negative integers, got {_show(x)}")
+    return x
 
 
 def _array(dtype: str, ndim: int) -> Callable[[Any], np.ndarray]:
@@ -167,7 +174,7 @@ class Weights(Message):
     version: int = _wire(_int(), "policy version; increases by one per learner update")
     frames: int = _wire(_int(), "frames the learner has trained on")
     params: dict[str, np.ndarray] = _wire(
-        lambda x: _params(x), "parameter name -> float32 array (the model's state_dict order)"
+        lambda x: _params(x), "the model's state_dict, packed: `names`, `shapes` (one per name) and `values`, one float32 array of them all in that order"
     )
     checksum: str = _wire(_text(128), "CRC-32 (8 hex digits) over names, shapes and bytes (see params_checksum)")
     sync: bool = _wire(_bool, "the learner runs sync rounds: workers wait for the next version after each rollout")
@@ -180,14 +187,31 @@ class Weights(Message):
 
 
 def _params(x: Any) -> dict[str, np.ndarray]:
-    if not isinstance(x, dict) or not 0 < len(x) <= 1024:
-        raise MessageError("params must be a map of 1-1024 names to arrays")
-    out = {}
-    for k, v in x.items():
+    """The packed parameters: one float32 array cut, in order, into named views of the given shapes."""
+    if not isinstance(x, dict) or set(x) != {"names", "shapes", "values"}:
+        raise MessageError("params must be a map of exactly names, shapes and values")
+    names, shapes = x["names"], x["shapes"]
+    if not isinstance(names, list) or not 0 < len(names) <= 1024:
+        raise MessageError("params names must be a list of 1-1024 names")
+    if not isinstance(shapes, list) or len(shapes) != len(names):
+        raise MessageError(f"params shapes must be a list of one shape per name ({len(names)})")
+    for k in names:
         if not isinstance(k, str) or not 0 < len(k) <= 256:
             raise MessageError(f"parameter name {_show(k)} is not a string of 1-256 characters")
-        out[k] = decode_array(v, "float32")
-    return out
+    if len(set(names)) != len(names):
+        raise MessageError("parameter names repeat")
+    sizes = [math.prod(_shape(shape, f"shape of {name!r}")) for name, shape in zip(names, shapes)]
+    values = decode_array(x["values"], "float32", 1)  # finite values checked here, once for all
+    if sum(sizes) != len(values):
+        raise MessageError(f"params values hold {len(values)} numbers, the shapes need {sum(sizes)}")
+    ends = itertools.accumulate(sizes)
+    return {name: values[end - size:end].reshape(shape) for name, shape, size, end in zip(names, shapes, sizes, ends)}
+
+
+def encode_params(params: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Parameters as one packed float32 array (a weights message costs one array, not one per tensor)."""
+    return {"names": list(params), "shapes": [list(a.shape) for a in params.values()],
+            "values": encode_array(np.concatenate([np.asarray(a, np.float32).ravel() for a in params.values()]))}
 
 
 def params_checksum(params: dict[str, np.ndarray]) -> str:
@@ -326,7 +350,7 @@ def encode(msg: Message) -> bytes:
         if isinstance(value, np.ndarray):
             value = encode_array(value)
         elif f.name == "params":
-            value = {k: encode_array(a) for k, a in value.items()}
+            value = encode_params(value)
         body[f.name] = value
     return msgpack.packb(body, use_bin_type=True)
 
@@ -376,7 +400,7 @@ def protocol_markdown() -> str:
             hint = hints[f.name]
             name = "array" if hint is np.ndarray else getattr(hint, "__name__", str(hint)).replace("typing.", "")
             if f.name == "params":
-                name = "map str -> array"
+                name = "packed arrays"
             lines.append(f"| `{f.name}` | {name} | {f.metadata['doc']} |")
         lines.append("")
     return "\n".join(lines)

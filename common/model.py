@@ -223,13 +223,14 @@ def parameters_to_arrays(model: nn.Module) -> dict[str, np.ndarray]:
             for name, t in model.state_dict().items()}
 
 
-def load_arrays(model: nn.Module, arrays: dict[str, np.ndarray], state: dict[str, torch.Tensor] | None = None) -> None:
+def load_arrays(model: nn.Module, arrays: dict[str, np.ndarray], state: dict[str, torch.Tensor] | None = None, *,
+                check_finite: bool = True) -> None:
     """Load arrays from `parameters_to_arrays` into model; ValueError names the first mismatch.
 
     Checks names (same set), then each array's shape and dtype (float32) exactly, and that every
-    value is finite, before touching the model: a bad message never half-loads. `state` is the
-    model's `state_dict()` when the caller keeps one (its tensors share the model's storage):
-    making it costs a third of a load.
+    value is finite (unless the caller has: a decoded weights message), before touching the
+    model: a bad message never half-loads. `state` is the model's `state_dict()` when the caller
+    keeps one (its tensors share the model's storage): making it costs a third of a load.
     """
     expected = model.state_dict() if state is None else state
     for name in expected:
@@ -247,7 +248,7 @@ def load_arrays(model: nn.Module, arrays: dict[str, np.ndarray], state: dict[str
                 f"weights: {name!r} has shape {array.shape}, expected {tuple(target.shape)}")
         if array.dtype != np.float32:
             raise ValueError(f"weights: {name!r} has dtype {array.dtype}, expected float32")
-        if not np.isfinite(array).all():
+        if check_finite and not np.isfinite(array).all():
             raise ValueError(f"weights: {name!r} has non-finite values")
     # Copy into the state_dict's tensors (they share storage with the model): load_state_dict
     # would cost 0.7 ms a call in hooks and checks done above. Arrays decoded from the wire are

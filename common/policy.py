@@ -36,8 +36,8 @@ class Policy:
         self._missions: dict[bytes, torch.Tensor] = {}  # token row -> encode_text of it
 
     def load(self, weights: messages.Weights) -> None:
-        """Adopt a weights message (already checksum-verified by decoding); raises ValueError on a shape mismatch."""
-        load_arrays(self.model, weights.params, self._state)
+        """Adopt a decoded weights message (decode checked its checksum and every value); ValueError on a shape mismatch."""
+        load_arrays(self.model, weights.params, self._state, check_finite=False)  # decode checked every value
         self._missions.clear()
         self.version = weights.version
         self.checksum = weights.checksum

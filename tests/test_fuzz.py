@@ -79,9 +79,9 @@ def _nan(body: dict, value: int) -> bool:
     maps = [k for k, v in body.items() if isinstance(v, dict) and v and all(isinstance(x, float) for x in v.values())]
     arrays = [k for k, v in body.items() if isinstance(v, dict) and v.get("dtype") == "float32" and v["data"]]
     if "params" in body:
-        arrays, body["params"] = [], {k: dict(a) for k, a in body["params"].items()}
-        for a in body["params"].values():
-            a["data"] = np.full(len(a["data"]) // 4, bad, "<f4").tobytes()
+        values = np.frombuffer(body["params"]["values"]["data"], "<f4").copy()
+        values[value % len(values)] = bad
+        body["params"] = {**body["params"], "values": dict(body["params"]["values"], data=values.tobytes())}
         return True
     if not floats + maps + arrays:
         return False
@@ -110,7 +110,11 @@ def _break(body: dict, how: str, key: str, value: int) -> dict:
         body[key] = {"nested": [1, 2]} if isinstance(body[key], str) else "text"
     elif how == "bad_array":
         arrays = [k for k, v in body.items() if isinstance(v, dict) and "dtype" in v]
-        if arrays:
+        if "params" in body:  # the packed parameters: one shape too big for the values
+            shapes = [list(s) for s in body["params"]["shapes"]]
+            shapes[value % len(shapes)].append(2)
+            body["params"] = {**body["params"], "shapes": shapes}
+        elif arrays:
             a = dict(body[arrays[value % len(arrays)]])
             a["shape"] = [s + 1 for s in a["shape"]] or [1]
             body[arrays[value % len(arrays)]] = a
@@ -134,7 +138,7 @@ def _huge(body: dict, valid: bytes, how: int, value: int) -> bytes:
     array = {"dtype": "float32", "shape": [2**31, 2**31, 2**31][: 1 + value % 3], "data": b"\0" * 8}
     big = dict(body)
     if "params" in body:
-        big["params"] = {**body["params"], next(iter(body["params"])): array}
+        big["params"] = {**body["params"], "values": array}
     else:  # over an array field, or a field of another type
         fields = [k for k, v in body.items() if isinstance(v, dict) and "dtype" in v] or sorted(set(body) - {"v", "kind"})
         big[fields[value % len(fields)]] = array

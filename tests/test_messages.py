@@ -55,14 +55,48 @@ def test_plain_msgpack_reads_a_payload():
     assert len(img["data"]) == 5 * 3 * 147
 
 
-def test_weights_checksum_is_checked():
-    params = {"a.weight": np.ones((2, 3), np.float32), "a.bias": np.zeros(2, np.float32)}
-    w = m.make_weights(4, 100, params, sync=True)
+def weights_body(params: dict[str, np.ndarray]) -> dict:
+    return msgpack.unpackb(m.encode(m.make_weights(4, 100, params, sync=True)), raw=False)
+
+
+PARAMS = {"a.weight": np.arange(6, dtype=np.float32).reshape(2, 3), "a.bias": np.array([7, 8], np.float32)}
+
+
+def test_weights_travel_as_one_packed_array():
+    w = m.make_weights(4, 100, PARAMS, sync=True)
+    body = weights_body(PARAMS)
+    assert body["params"]["names"] == ["a.weight", "a.bias"] and body["params"]["shapes"] == [[2, 3], [2]]
+    assert body["params"]["values"]["shape"] == [8]
     back = m.decode(m.encode(w), m.Weights)
-    assert back.version == 4 and back.checksum == w.checksum
-    body = msgpack.unpackb(m.encode(w), raw=False)
-    body["params"]["a.bias"]["data"] = np.ones(2, np.float32).tobytes()
+    assert back.version == 4 and back.checksum == w.checksum and list(back.params) == list(PARAMS)
+    for name, a in PARAMS.items():
+        np.testing.assert_array_equal(back.params[name], a)
+
+
+def test_weights_checksum_is_checked():
+    body = weights_body(PARAMS)
+    values = np.frombuffer(body["params"]["values"]["data"], np.float32).copy()
+    values[-1] += 1
+    body["params"]["values"]["data"] = values.tobytes()
     with pytest.raises(m.MessageError, match="checksum"):
+        m.decode(msgpack.packb(body), m.Weights)
+
+
+@pytest.mark.parametrize("mutate, match", [
+    (lambda p: p.update(shapes=[[2, 3], [3]]), "values hold 8 numbers, the shapes need 9"),
+    (lambda p: p.update(shapes=[[2, 3]]), "one shape per name"),
+    (lambda p: p.update(shapes=[[2, 3], [-2]]), "shape of 'a.bias'"),
+    (lambda p: p.update(names=["a.weight", "a.weight"]), "names repeat"),
+    (lambda p: p.update(names=["a.weight", 3]), "parameter name 3"),
+    (lambda p: p.update(names=[], shapes=[]), "1-1024 names"),
+    (lambda p: p.pop("shapes"), "exactly names, shapes and values"),
+    (lambda p: p["values"].update(dtype="float64"), "dtype 'float64'"),
+    (lambda p: p["values"].update(data=np.full(8, np.nan, np.float32).tobytes()), "NaN"),
+])
+def test_bad_packed_params_are_named(mutate, match):
+    body = weights_body(PARAMS)
+    mutate(body["params"])
+    with pytest.raises(m.MessageError, match=f"weights.params: .*{match}"):
         m.decode(msgpack.packb(body), m.Weights)
 
 

@@ -235,7 +235,7 @@ def test_teacher_over_zenoh_survives_garbage_and_sigkill(procs, endpoint, tmp_pa
     rows = c.decoded()  # plain msgpack, not our decoder
     for r in rows:
         assert set(r) == DECISION_FIELDS, r
-        assert (r["v"], r["kind"], r["curriculum"], r["worker"]) == (1, "decision", "online", "w0")
+        assert (r["v"], r["kind"], r["curriculum"], r["worker"]) == (messages.SCHEMA_VERSION, "decision", "online", "w0")
         assert r["subtask"] in r["probs"] and math.isclose(sum(r["probs"].values()), 1.0)
         assert set(r["q"]) == set(r["probs"]) and isinstance(r["frames"], int) and r["time"] > 1e9
     assert [r["teacher_step"] for r in rows] == list(range(21))
@@ -389,7 +389,7 @@ def test_monitor_json_prints_one_decision_per_line(procs, endpoint, tmp_path, cl
     time.sleep(0.5)
     got = lines()
     assert len(got) == 5
-    assert got == [{"v": 1, "kind": "decision", **dataclasses.asdict(d)} for d in sent]
+    assert got == [{"v": messages.SCHEMA_VERSION, "kind": "decision", **dataclasses.asdict(d)} for d in sent]
     assert mon.poll() is None
     assert procs.stop(mon) == 0
 
