@@ -464,6 +464,11 @@ class Pace:
         seconds = frames_left / rate
         return self.clock() + seconds <= self.deadline, seconds
 
+    def expectation(self, frames_left: int, seconds: float) -> str:
+        """Why a run was started: the time it should take and what is left of the box."""
+        return (f": {frames_left:,} frames, about {seconds / 60:.0f} min at {frames_left / seconds:,.0f} frames/s, "
+                f"{(self.deadline - self.clock()) / 60:.0f} min left in the time box")
+
 
 def training_ahead(active: dict, todo: list, pace: Pace) -> bool:
     """Whether runs train now or will start (not held by the time box): a final evaluation then
@@ -532,7 +537,8 @@ def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) 
                 proc = _start(up_args(spec, cfg, run_dir, _free_port(), resume), run_dir / "up.log")
                 active[spec.id] = (proc, spec, time.monotonic())
                 pace.start(spec.id, start_frames)
-                log.info("started %s%s (pid %d)", spec.id, " (resuming)" if resume else "", proc.pid)
+                log.info("started %s%s (pid %d)%s", spec.id, " (resuming)" if resume else "", proc.pid,
+                         "" if seconds is None else pace.expectation(spec.frames - start_frames, seconds))
             for rid, (proc, spec, t0) in list(active.items()):
                 if proc.poll() is None:
                     continue

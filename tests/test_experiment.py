@@ -364,6 +364,9 @@ def test_before_it_measures_a_rate_the_time_box_goes_by_the_runs_finished_before
     pace = ex.Pace(1.0, clock, prior=[1000, 3000, 2000, 4000])
     assert pace.fits(3600 * 2000, dict) == (True, 3600)  # the lower median of the prior runs
     assert not pace.fits(3600 * 2000 + 2000, dict)[0]
+    clock.t += 600  # what the log says when the run starts
+    assert pace.expectation(3000 * 2000, 3000) == (
+        ": 6,000,000 frames, about 50 min at 2,000 frames/s, 50 min left in the time box")
     pace.start("a", 0)
     clock.t += 100
     assert pace.fits(10**6, lambda: {"a": 500_000}) == (True, 200)  # this command's own rate comes first
