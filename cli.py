@@ -252,8 +252,16 @@ def bench_worker(
         per_rollout = w["cpu_s_per_kframe"] * envs * frames_per_env  # CPU-s per 1K frames -> ms per rollout
         split.add_row(f"share{what}", *(f"{100 * w[f'{k}_share']:.1f}%" for k in parts))
         split.add_row(f"ms{what}", *(f"{w[f'{k}_share'] * per_rollout:.2f}" for k in parts))
+    wm = results["weights"]
+    weights = Table(title=f"one weights message in one process ({wm['bytes']:,} bytes, {wm['tensors']} tensors): ms, "
+                          f"median of {max(repeats, 5)} x 30 calls")
+    for column in ("send (arrays, checksum, encode)", "receive (decode, load)", "of it: decode with its checks",
+                   "checksum", "load"):
+        weights.add_column(column, justify="right")
+    weights.add_row(*(f"{wm[k]:.3f}" for k in ("send_ms", "receive_ms", "decode_ms", "checksum_ms", "load_ms")))
     Console().print(table)
     Console().print(split)
+    Console().print(weights)
 
 
 @bench_app.command("train")

@@ -16,6 +16,9 @@ On one host zenoh moves every payload over 3 KB through shared memory (its defau
 `transport/shared_memory`, with `transport_optimization`): the TCP link carries a reference.
 `tcp` measures the worker again with shared memory off in both sessions, every byte through
 the socket, which is what a worker on another host pays.
+
+Last, one weights message's parts in this process: the learner's send and a worker's receive,
+split into decoding (every check, the checksum among them) and loading into a policy.
 """
 
 from __future__ import annotations
@@ -149,9 +152,39 @@ def measure_peer(cfg: BenchWorkerConfig, params: dict) -> dict[str, float]:
     return {"frames": frames, "seconds": seconds, "fps": frames / seconds, "cpu_s_per_kframe": 1e3 * cpu / frames}
 
 
+def measure_weights(params: dict, repeats: int, calls: int = 30) -> dict[str, float]:
+    """What one weights message costs in this process, in ms (medians of `repeats` x `calls`):
+    the learner's send (arrays, checksum, encode) and a worker's receive (decode with every check,
+    the checksum's part of it, and the load into a policy)."""
+    import torch
+
+    from common.model import ACModel, ModelConfig, parameters_to_arrays
+    from common.policy import Policy
+
+    torch.set_num_threads(1)
+    model, policy = ACModel(ModelConfig()), Policy(ModelConfig())
+    payload = messages.encode(messages.make_weights(1, 0, params, sync=True))
+    decoded = messages.decode(payload, messages.Weights)
+    parts = {
+        "send": lambda: messages.encode(messages.make_weights(1, 0, parameters_to_arrays(model), sync=True)),
+        "receive": lambda: policy.load(messages.decode(payload, messages.Weights)),
+        "decode": lambda: messages.decode(payload, messages.Weights),
+        "checksum": lambda: messages.params_checksum(decoded.params),
+        "load": lambda: policy.load(decoded),
+    }
+    times: dict[str, list[float]] = {k: [] for k in parts}
+    for _ in range(repeats):
+        for name, part in parts.items():
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                part()
+            times[name].append((time.perf_counter() - t0) / calls * 1e3)
+    return {"bytes": len(payload), "tensors": len(params), **{f"{k}_ms": statistics.median(v) for k, v in times.items()}}
+
+
 def run(cfg: BenchWorkerConfig) -> dict[str, dict[str, float]]:
     """Medians over cfg.repeats of the worker (and with cfg.tcp, "worker_tcp": shared memory off)
-    and the peer, measured alternately."""
+    and the peer, measured alternately; then one weights message's parts in this process."""
     params = initial_params()
     rows: dict[str, list[dict]] = {"worker": [], **({"worker_tcp": []} if cfg.tcp else {}), "peer": []}
     for _ in range(cfg.repeats):
@@ -159,5 +192,6 @@ def run(cfg: BenchWorkerConfig) -> dict[str, dict[str, float]]:
         if cfg.tcp:
             rows["worker_tcp"].append(measure_worker(cfg, params, shared_memory=False))
         rows["peer"].append(measure_peer(cfg, params))
-    return {name: {k: statistics.median(r[k] for r in rs) for k in rs[0]} for name, rs in rows.items()}
+    out = {name: {k: statistics.median(r[k] for r in rs) for k in rs[0]} for name, rs in rows.items()}
+    return {**out, "weights": measure_weights(params, max(cfg.repeats, 5))}
 

@@ -21,6 +21,15 @@ def test_a_worker_in_sync_rounds_reports_where_its_cpu_went():
     assert 0 < w["transport_share"] < 1
 
 
+def test_the_parts_of_one_weights_message_are_timed():
+    from lab.bench_worker import initial_params, measure_weights
+
+    params = initial_params()
+    w = measure_weights(params, repeats=1, calls=2)
+    assert w["tensors"] == len(params) and w["bytes"] > 4 * sum(a.size for a in params.values())
+    assert all(w[f"{k}_ms"] > 0 for k in ("send", "receive", "decode", "checksum", "load"))
+
+
 def test_rollout_length_comes_from_the_weights():
     cfg = BenchWorkerConfig(envs=2, frames_per_env=7, frames=140, repeats=1)
     from lab.bench_worker import initial_params
@@ -45,7 +54,7 @@ def test_the_command_prints_both_systems_and_the_split():
     result = CliRunner().invoke(app, ["bench", "worker", "--envs", "2", "--frames", "200", "--repeats", "1", "--tcp"])
     assert result.exit_code == 0, result.output
     for text in ("worker over zenoh", "worker, shared memory off", "in-process peer", "CPU vs peer", "transport",
-                 "ms per rollout of 10 frames", "share, TCP", "ms, TCP"):
+                 "ms per rollout of 10 frames", "share, TCP", "ms, TCP", "one weights message", "checksum"):
         assert text in result.output, result.output
 
 
