@@ -4,8 +4,8 @@ Every payload is a msgpack map with `v` (SCHEMA_VERSION) and `kind`. Arrays trav
 `{"dtype": str, "shape": [int, ...], "data": bytes}` (C order, little-endian); a weights
 message packs all its parameters into one such array (`encode_params`). Nothing is pickled.
 `decode` validates everything it reads (types, ranges, dtypes, shapes, sizes, finiteness)
-and raises `MessageError` naming the first problem; receivers count and log it
-and keep running. Unknown extra keys are ignored so that the schema can grow.
+and raises `MessageError` naming the first problem; receivers count and log it and keep
+running. Unknown extra keys are ignored so that the schema can grow.
 """
 
 from __future__ import annotations
@@ -174,7 +174,8 @@ class Weights(Message):
     version: int = _wire(_int(), "policy version; increases by one per learner update")
     frames: int = _wire(_int(), "frames the learner has trained on")
     params: dict[str, np.ndarray] = _wire(
-        lambda x: _params(x), "the model's state_dict, packed: `names`, `shapes` (one per name) and `values`, one float32 array of them all in that order"
+        lambda x: _params(x), "the model's state_dict, packed: `names`, `shapes` (one per name) and `values`, "
+                              "one float32 array of them all in that order"
     )
     checksum: str = _wire(_text(128), "CRC-32 (8 hex digits) over names, shapes and bytes (see params_checksum)")
     sync: bool = _wire(_bool, "the learner runs sync rounds: workers wait for the next version after each rollout")

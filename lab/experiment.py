@@ -466,7 +466,8 @@ class Pace:
 
     def expectation(self, frames_left: int, seconds: float) -> str:
         """Why a run was started: the time it should take and what is left of the box."""
-        return (f": {frames_left:,} frames, about {seconds / 60:.0f} min at {frames_left / seconds:,.0f} frames/s, "
+        rate = f" at {frames_left / seconds:,.0f} frames/s" if seconds > 0 else ""
+        return (f": {frames_left:,} frames, about {seconds / 60:.0f} min{rate}, "
                 f"{(self.deadline - self.clock()) / 60:.0f} min left in the time box")
 
 

@@ -367,6 +367,7 @@ def test_before_it_measures_a_rate_the_time_box_goes_by_the_runs_finished_before
     clock.t += 600  # what the log says when the run starts
     assert pace.expectation(3000 * 2000, 3000) == (
         ": 6,000,000 frames, about 50 min at 2,000 frames/s, 50 min left in the time box")
+    assert pace.expectation(0, 0.0) == ": 0 frames, about 0 min, 50 min left in the time box"  # nothing left to train
     pace.start("a", 0)
     clock.t += 100
     assert pace.fits(10**6, lambda: {"a": 500_000}) == (True, 200)  # this command's own rate comes first
