@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import os
 import signal
@@ -10,13 +11,14 @@ import threading
 
 
 def setup_process(name: str, threads: int = 1, level: int = logging.INFO) -> threading.Event:
-    """Configure logging and torch threads, and return an Event set by SIGTERM/SIGINT.
+    """Configure logging, torch threads and malloc, and return an Event set by SIGTERM/SIGINT.
 
     Workers and the learner share two cores, so every process sets its torch thread count
     deliberately instead of letting each one grab every core.
     """
     import torch
 
+    keep_large_buffers()
     torch.set_num_threads(threads)
     try:
         torch.set_num_interop_threads(1)
@@ -34,6 +36,22 @@ def setup_process(name: str, threads: int = 1, level: int = logging.INFO) -> thr
         signal.signal(signal.SIGTERM, on_signal)
         signal.signal(signal.SIGINT, on_signal)
     return stop
+
+
+def keep_large_buffers() -> bool:
+    """Let glibc's malloc keep freed buffers of up to 16 MiB for reuse instead of giving them back
+    to the kernel; False where that cannot be set (no glibc).
+
+    Every weights message makes and drops a few 400 KB buffers (the packed values, the msgpack
+    output, zenoh's copy). By default each one is a fresh mapping whose pages fault on first use:
+    on this VM that cost the learner 1.7-2.2 ms to encode one message instead of 0.7-0.8.
+    """
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    m_trim_threshold, m_mmap_threshold = -1, -3  # malloc.h
+    return bool(mallopt(m_mmap_threshold, 16 << 20)) and bool(mallopt(m_trim_threshold, 64 << 20))
 
 
 def thread_excepthook(args: threading.ExceptHookArgs) -> None:

@@ -210,9 +210,13 @@ def _params(x: Any) -> dict[str, np.ndarray]:
 
 
 def encode_params(params: dict[str, np.ndarray]) -> dict[str, Any]:
-    """Parameters as one packed float32 array (a weights message costs one array, not one per tensor)."""
-    return {"names": list(params), "shapes": [list(a.shape) for a in params.values()],
-            "values": encode_array(np.concatenate([np.asarray(a, np.float32).ravel() for a in params.values()]))}
+    """Parameters as one packed float32 array (a weights message costs one array, not one per tensor).
+
+    The array map is made here rather than by `encode_array`: joining the tensors' bytes at once
+    saves a 400 KB concatenation, and fresh buffers that size cost page faults each time."""
+    arrays = [np.ascontiguousarray(a, dtype="<f4") for a in params.values()]
+    return {"names": list(params), "shapes": [list(a.shape) for a in arrays],
+            "values": {"dtype": "float32", "shape": [sum(a.size for a in arrays)], "data": b"".join(arrays)}}
 
 
 def params_checksum(params: dict[str, np.ndarray]) -> str:

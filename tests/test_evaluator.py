@@ -194,3 +194,16 @@ def test_a_lowered_process_can_be_given_back_its_priority():
         child.kill()
         child.wait()
     restore_priority(child.pid)  # a process gone already is no error
+
+
+def test_a_service_process_keeps_large_freed_buffers_where_glibc_is():
+    import platform
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = "from common.lifecycle import keep_large_buffers; print(keep_large_buffers())"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == str(platform.libc_ver()[0] == "glibc")
