@@ -165,7 +165,12 @@ def concat_rollouts(rollouts: list[Rollout]) -> Rollout:
     fields = {}
     for f in dataclasses.fields(Rollout):
         arrays = [getattr(r, f.name) for r in rollouts]
-        axis = 0 if f.name.startswith("last_") else 1  # last_* are [B, ...], the rest [T, B, ...]
+        if f.name == "memory" and all(a is None for a in arrays):
+            fields[f.name] = None  # a memoryless model's
+            continue
+        if any(a is None for a in arrays):
+            raise ValueError(f"concat_rollouts: {f.name} is missing from some rollouts")
+        axis = 0 if f.name in Rollout.PER_ENV else 1  # [B, ...] or [T, B, ...]
         shapes = {a.shape[:axis] + a.shape[axis + 1:] for a in arrays}  # every dim but B
         if len(shapes) > 1:
             raise ValueError(f"concat_rollouts: {f.name} shapes differ apart from B: "
@@ -174,8 +179,7 @@ def concat_rollouts(rollouts: list[Rollout]) -> Rollout:
     return Rollout(**fields)
 
 
-def _evaluate(model: nn.Module, rollout: Rollout, memory: torch.Tensor | None,
-              ) -> tuple[Categorical, torch.Tensor, torch.Tensor]:
+def _evaluate(model: nn.Module, rollout: Rollout) -> tuple[Categorical, torch.Tensor, torch.Tensor]:
     """Run the model on a rollout -> (pi over [T, B], V [T, B] with grad, V(last obs) [B])."""
     T, B = rollout.num_steps, rollout.num_envs
     device = next(model.parameters()).device
@@ -183,8 +187,9 @@ def _evaluate(model: nn.Module, rollout: Rollout, memory: torch.Tensor | None,
         as_tensor(a, device) for a in (rollout.images, rollout.directions, rollout.tokens, rollout.last_images,
                                      rollout.last_directions, rollout.last_tokens))
     if model.cfg.use_memory:
-        # Step through time; memory restarts from zero where an episode ended (done after t-1).
-        memory = model.initial_memory(B).to(device) if memory is None else memory.to(device)
+        # Step through time from the worker's state at the first step (zeros if it sent none);
+        # memory restarts from zero where an episode ended (done after t-1), as in `collect`.
+        memory = model.initial_memory(B) if rollout.memory is None else as_tensor(rollout.memory, device)
         keep = as_tensor(~rollout.dones, device).float().unsqueeze(2)  # T x B x 1
         logits, values = [], []
         for t in range(T):
@@ -206,14 +211,14 @@ def _evaluate(model: nn.Module, rollout: Rollout, memory: torch.Tensor | None,
 
 
 def update(model: nn.Module, optimizer: torch.optim.Optimizer, rollout: Rollout, cfg: A2CConfig,
-           *, vtrace: bool = False, memory: torch.Tensor | None = None) -> dict[str, float]:
+           *, vtrace: bool = False) -> dict[str, float]:
     """One A2C update on a rollout (concat_rollouts joins several) -> stats.
 
-    vtrace=True corrects for policy lag with the current policy as target; memory is the LSTM
-    state at the rollout's first step (zeros if None; ignored without use_memory). Raises
-    RuntimeError, before the step, if the gradient is not finite.
+    vtrace=True corrects for policy lag with the current policy as target. With use_memory the
+    LSTM starts from the rollout's `memory`. Raises RuntimeError, before the step, if the
+    gradient is not finite.
     """
-    dist, values, last_value = _evaluate(model, rollout, memory)
+    dist, values, last_value = _evaluate(model, rollout)
     device = values.device
     actions = as_tensor(rollout.actions, device).long()
     rewards = as_tensor(rollout.rewards, device)

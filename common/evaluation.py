@@ -23,12 +23,15 @@ def evaluate(policy, subtask: str, episodes: int, *, batch: int = 256, first_see
         ret = np.zeros(n)
         length = np.zeros(n, int)
         success = np.zeros(n, bool)
+        memory = policy.initial_memory(n)  # None for a memoryless model
         while live.any():
             idx = np.flatnonzero(live)
             images = np.stack([obs[i]["image"] for i in idx])
             directions = np.array([obs[i]["direction"] for i in idx], np.uint8)
             tokens = np.stack([tokenizer.encode(obs[i]["mission"]) for i in idx])
-            actions, _ = policy(images, directions, tokens)
+            actions, _, state = policy(images, directions, tokens, None if memory is None else memory[idx])
+            if memory is not None:
+                memory[idx] = state
             for i, a in zip(idx, actions):
                 obs[i], reward, terminated, truncated, info = envs[i].step(int(a))
                 ret[i] += reward

@@ -5,7 +5,8 @@ Every payload is a msgpack map with `v` (SCHEMA_VERSION) and `kind`. Arrays trav
 message packs all its parameters into one such array (`encode_params`). Nothing is pickled.
 `decode` validates everything it reads (types, ranges, dtypes, shapes, sizes, finiteness)
 and raises `MessageError` naming the first problem; receivers count and log it and keep
-running. Unknown extra keys are ignored so that the schema can grow.
+running. Unknown extra keys are ignored and a field with a default may be absent, so that the
+schema can grow without a new version.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import itertools
 import json
 import math
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field
 from typing import Any, Callable, ClassVar
 
 import msgpack
@@ -151,9 +152,10 @@ def _array(dtype: str, ndim: int) -> Callable[[Any], np.ndarray]:
     return lambda x: decode_array(x, dtype, ndim)
 
 
-def _wire(check: Callable[[Any], Any], doc: str) -> Any:
-    """A message field: its wire check and a one-line meaning (the protocol docs use both)."""
-    return field(metadata={"check": check, "doc": doc})
+def _wire(check: Callable[[Any], Any], doc: str, default: Any = MISSING) -> Any:
+    """A message field: its wire check and a one-line meaning (the protocol docs use both); a
+    field with a default is optional on the wire (a later addition that older peers do not send)."""
+    return field(default=default, metadata={"check": check, "doc": doc})
 
 
 # ---------------------------------------------------------------------------------------
@@ -253,6 +255,9 @@ class Trajectory(Message):
     last_images: np.ndarray = _wire(_array("uint8", 4), "uint8 [B, 7, 7, 3] view after the last action")
     last_directions: np.ndarray = _wire(_array("uint8", 1), "uint8 [B]")
     last_tokens: np.ndarray = _wire(_array("uint8", 2), "uint8 [B, L]")
+    memory: np.ndarray | None = _wire(_optional(_array("float32", 2)), "float32 [B, K] the model's recurrent state "
+                                      "before the first step (K = 2 x memory_size), or nil for a memoryless model; "
+                                      "may be absent (nil)", default=None)
 
     def validate(self) -> None:
         t, b = self.actions.shape
@@ -273,6 +278,8 @@ class Trajectory(Message):
         for name, shape in expected.items():
             if getattr(self, name).shape != shape:
                 raise MessageError(f"{name} has shape {getattr(self, name).shape}, expected {shape}")
+        if self.memory is not None and self.memory.shape[0] != b:
+            raise MessageError(f"memory has shape {self.memory.shape}, expected one row per environment ({b})")
         if len(self.subtasks) != b:
             raise MessageError(f"subtasks has {len(self.subtasks)} entries, expected one per environment ({b})")
         if self.actions.max() > 4:
@@ -382,6 +389,9 @@ def decode(payload: bytes, expected: type[Message], max_bytes: int | None = None
     values = {}
     for f in dataclasses.fields(expected):
         if f.name not in body:
+            if f.default is not MISSING:
+                values[f.name] = f.default
+                continue
             raise MessageError(f"{expected.kind}: missing field {f.name!r}")
         try:
             values[f.name] = f.metadata["check"](body[f.name])
@@ -403,7 +413,8 @@ def protocol_markdown() -> str:
         hints = typing.get_type_hints(cls)
         for f in dataclasses.fields(cls):
             hint = hints[f.name]
-            name = "array" if hint is np.ndarray else getattr(hint, "__name__", str(hint)).replace("typing.", "")
+            name = ("array" if hint is np.ndarray else "array or nil" if hint == np.ndarray | None
+                    else getattr(hint, "__name__", str(hint)).replace("typing.", ""))
             if f.name == "params":
                 name = "packed arrays"
             lines.append(f"| `{f.name}` | {name} | {f.metadata['doc']} |")

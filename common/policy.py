@@ -56,15 +56,26 @@ class Policy:
             self._missions.update(zip([rows[i] for i in new], self.model.encode_text(as_tensor(tokens[new], self.device))))
         return torch.stack([self._missions[row] for row in rows])
 
+    def initial_memory(self, n: int) -> np.ndarray | None:
+        """The recurrent state of n episodes before their first step: zeros, or None for a memoryless model."""
+        return self.model.initial_memory(n).cpu().numpy() if self.model.cfg.use_memory else None
+
     @torch.no_grad()
-    def __call__(self, images: np.ndarray, directions: np.ndarray, tokens: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(self, images: np.ndarray, directions: np.ndarray, tokens: np.ndarray, memory: np.ndarray | None = None,
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """-> (actions uint8 [B], their log-probabilities float32 [B], the memory after the step).
+
+        With use_memory, `memory` is the state before the step (None: zeros, a first step);
+        without, it is ignored and None comes back."""
+        state = as_tensor(memory, self.device) if memory is not None and self.model.cfg.use_memory else None
+        x, state = self.model.features(as_tensor(images, self.device), as_tensor(directions, self.device),
+                                       self._encode_missions(tokens), state)
         # The actor head only: acting needs neither the value nor a Categorical (a tenth of a call).
-        x, _ = self.model.features(as_tensor(images, self.device), as_tensor(directions, self.device),
-                                   self._encode_missions(tokens))
         logp = torch.log_softmax(self.model.actor(x), dim=1)
         if self.greedy:
             actions = logp.argmax(dim=1)
         else:
             actions = torch.multinomial(logp.exp(), 1, generator=self._gen).squeeze(1)
         return (actions.cpu().numpy().astype(np.uint8),
-                logp.gather(1, actions.unsqueeze(1)).squeeze(1).cpu().numpy().astype(np.float32))
+                logp.gather(1, actions.unsqueeze(1)).squeeze(1).cpu().numpy().astype(np.float32),
+                None if state is None else state.cpu().numpy())

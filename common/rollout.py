@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -22,7 +23,12 @@ class Rollout:
       last_images uint8   [B, 7, 7, 3]     observation after the last step, to bootstrap V
       last_directions uint8 [B]
       last_tokens uint8   [B, L]
+      memory      float32 [B, K] or None  the model's recurrent state before the first step
+                                       (K = 2 x memory_size with use_memory; None without)
     """
+
+    PER_ENV: ClassVar[tuple[str, ...]] = ("last_images", "last_directions", "last_tokens", "memory")
+    """The fields that are [B, ...] (the others are [T, B, ...])."""
 
     images: np.ndarray
     directions: np.ndarray
@@ -34,6 +40,7 @@ class Rollout:
     last_images: np.ndarray
     last_directions: np.ndarray
     last_tokens: np.ndarray
+    memory: np.ndarray | None = None
 
     @property
     def num_steps(self) -> int:
@@ -142,19 +149,27 @@ class EnvSlots:
         return rewards, dones, ended
 
 
-def collect(slots: EnvSlots, policy, num_steps: int) -> tuple[Rollout, list[EpisodeEnd]]:
-    """Run `num_steps` steps in every slot. `policy(images, directions, tokens) -> (actions, logp)` (numpy)."""
+def collect(slots: EnvSlots, policy, num_steps: int, memory: np.ndarray | None = None,
+            ) -> tuple[Rollout, list[EpisodeEnd], np.ndarray | None]:
+    """Run `num_steps` steps in every slot -> (rollout, episodes ended, memory after it).
+
+    `policy(images, directions, tokens, memory) -> (actions, logp, memory)` (numpy; memory None
+    for a memoryless model). The memory of a slot whose episode ended restarts from zero, as the
+    learner's replay of the rollout does (`a2c._evaluate`); pass the returned memory back in.
+    """
     images, directions, tokens = slots.observe()
     T, B = num_steps, len(slots)
     r = Rollout(images=np.empty((T, *images.shape), np.uint8), directions=np.empty((T, B), np.uint8),
                 tokens=np.empty((T, *tokens.shape), np.uint8), actions=np.empty((T, B), np.uint8),
                 rewards=np.empty((T, B), np.float32), dones=np.empty((T, B), bool), logp=np.empty((T, B), np.float32),
-                last_images=images, last_directions=directions, last_tokens=tokens)
+                last_images=images, last_directions=directions, last_tokens=tokens, memory=memory)
     ended: list[EpisodeEnd] = []
     for t in range(T):
         r.images[t], r.directions[t], r.tokens[t] = r.last_images, r.last_directions, r.last_tokens
-        r.actions[t], r.logp[t] = policy(r.images[t], r.directions[t], r.tokens[t])
+        r.actions[t], r.logp[t], memory = policy(r.images[t], r.directions[t], r.tokens[t], memory)
         r.rewards[t], r.dones[t], finished = slots.step(r.actions[t])
+        if memory is not None:
+            memory[r.dones[t]] = 0.0
         ended += finished
         r.last_images, r.last_directions, r.last_tokens = slots.observe()
-    return r, ended
+    return r, ended, memory

@@ -120,12 +120,13 @@ class Run:
 
 
 def _snapshot_evaluator() -> None:
-    """Entry of the evaluation process: argv = snapshot folder, subtask, episodes.
+    """Entry of the evaluation process: argv = snapshot folder, subtask, episodes, and the run's
+    config file, whose [model] table says which model the snapshots hold ("" for the default).
 
     Evaluates each snapshot (in frame order) and appends {frames, time, success} to evals.jsonl;
     exits when the training is done (a marker file) and nothing is left, or its parent is gone.
     """
-    folder, subtask, episodes = Path(sys.argv[1]), sys.argv[2], int(sys.argv[3])
+    folder, subtask, episodes, config = Path(sys.argv[1]), sys.argv[2], int(sys.argv[3]), sys.argv[4]
     from common.lifecycle import lower_priority
 
     lower_priority(0)
@@ -133,9 +134,12 @@ def _snapshot_evaluator() -> None:
 
     torch.set_num_threads(1)
     from common.checkpoint import load_torch
+    from common.config import build, load_toml, section
     from common.evaluation import evaluate
     from common.model import ModelConfig
     from common.policy import Policy
+
+    model_cfg = build(ModelConfig, section(load_toml(config or None), "model"), "model")
 
     parent = os.getppid()
     while os.getppid() == parent:
@@ -146,7 +150,7 @@ def _snapshot_evaluator() -> None:
             time.sleep(0.2)
             continue
         state = load_torch(todo[0])
-        policy = Policy(ModelConfig(), greedy=False, seed=0)  # a fresh one: the same action draws each time
+        policy = Policy(model_cfg, greedy=False, seed=0)  # a fresh one: the same action draws each time
         policy.load_state_dict(state["model"])
         r = evaluate(policy, subtask, episodes)
         with open(folder / EVALS_NAME, "a") as f:
@@ -197,10 +201,12 @@ def measure(cfg: BenchLearnConfig, system: str, task: str, seed: int, log=None) 
         folder = Path(tmp)
         snaps = folder / "snapshots"
         snaps.mkdir()
+        config = ""  # torch-ac's runs train the default model
         if system == "up":
+            config = str(_up_config(cfg, folder))
             cmd = [sys.executable, "-m", "cli", "up", "--no-progress", "--run", "bench", "--run-dir", str(folder),
                    "--listen", free_endpoint(), "--frames", str(cfg.max_frames), "--subtask", subtask,
-                   "--seed", str(seed), "--config", str(_up_config(cfg, folder))]
+                   "--seed", str(seed), "--config", config]
         else:
             cmd = [sys.executable, "-c", "import lab.bench_learn as b; b._torch_ac_child()", str(snaps), subtask,
                    str(seed), str(cfg.max_frames), str(cfg.eval_every), str(cfg.torch_ac_procs)]
@@ -208,7 +214,7 @@ def measure(cfg: BenchLearnConfig, system: str, task: str, seed: int, log=None) 
         t0 = time.time()
         train = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
         evaluator = subprocess.Popen([sys.executable, "-c", "import lab.bench_learn as b; b._snapshot_evaluator()",
-                                      str(snaps), subtask, str(cfg.episodes)])
+                                      str(snaps), subtask, str(cfg.episodes), config])
         rusage = None
         try:
             while True:

@@ -69,7 +69,7 @@ def record(cfg: BenchLearnerConfig) -> list[messages.Trajectory]:
     steps = cfg.frames_per_env
     out = []
     for _ in range(cfg.rollouts):
-        rollout, _ = collect(slots, policy, steps)
+        rollout, _, _ = collect(slots, policy, steps)
         out.append(messages.Trajectory.from_rollout(rollout, worker="replay", seq=0, policy_version=0,
                                                     subtasks=[cfg.subtask] * cfg.envs))
     return out

@@ -146,7 +146,7 @@ def measure_peer(cfg: BenchWorkerConfig, params: dict) -> dict[str, float]:
     frames, cpu0, t0 = 0, time.process_time(), time.monotonic()
     while frames < cfg.frames:
         policy.load_state_dict(state)  # a new version: the missions are encoded again, as in a worker
-        rollout, _ = collect(slots, policy, cfg.frames_per_env)
+        rollout, _, _ = collect(slots, policy, cfg.frames_per_env)
         frames += rollout.frames
     cpu, seconds = time.process_time() - cpu0, time.monotonic() - t0
     return {"frames": frames, "seconds": seconds, "fps": frames / seconds, "cpu_s_per_kframe": 1e3 * cpu / frames}

@@ -24,10 +24,11 @@ def train_local(*, subtask: str, frames: int, envs: int = 16, frames_per_env: in
     policy = Policy(model_cfg, seed=seed)
     slots = EnvSlots(envs, subtask, seed=seed)
     successes: list[bool] = []
+    memory = policy.initial_memory(envs)
     t0 = last = time.monotonic()
     while trainer.frames < frames:
         policy.load_state_dict(trainer.model.state_dict())
-        rollout, ended = collect(slots, policy, frames_per_env)
+        rollout, ended, memory = collect(slots, policy, frames_per_env, memory)
         trainer.train([rollout], vtrace=False)
         successes += [e.success for e in ended]
         if log_every and time.monotonic() - last >= log_every:

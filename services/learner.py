@@ -163,6 +163,8 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
         # it all (about 3% of the learner's CPU).
         seen: collections.OrderedDict[tuple[str, int, int], None] = collections.OrderedDict()
 
+        memory_width = 2 * cfg.model.memory_size if cfg.model.use_memory else None
+
         def accept(msg: messages.Trajectory) -> None:
             if max(int(msg.tokens.max()), int(msg.last_tokens.max())) >= cfg.model.vocab_size:
                 raise ValueError(f"token id outside the vocabulary of {cfg.model.vocab_size}")
@@ -171,6 +173,11 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
                     raise ValueError(f"image {name} ids must be < {n}")
             if (msg.tokens[..., 0] == 0).any() or (msg.last_tokens[:, 0] == 0).any():
                 raise ValueError("every mission needs at least one token")
+            width = None if msg.memory is None else msg.memory.shape[1]
+            if width != memory_width:
+                raise ValueError(f"trajectory memory of width {'none' if width is None else width}, the model's is "
+                                 f"{'none' if memory_width is None else memory_width} "
+                                 "(do the workers run the learner's [model] config?)")
             ident = (msg.worker, msg.seq, msg.policy_version)
             if ident in seen:
                 raise ValueError(f"replayed rollout {msg.seq} of {msg.worker} at version {msg.policy_version}")

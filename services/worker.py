@@ -109,6 +109,7 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
         return (policy.version, policy.checksum) != before
 
     frames = seq = episodes = 0
+    memory = policy.initial_memory(cfg.envs)  # each slot's recurrent state, carried across rollouts (None: memoryless)
     with open_session(cfg.zenoh) as session:
         session.declare_subscriber(topics.weights(cfg.run), weights_inbox)
         session.declare_subscriber(topics.assignment(cfg.run, cfg.worker_id), assign_inbox)
@@ -145,7 +146,7 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
                 subtasks = list(slots.subtask)
                 learner = adopted[0]  # present: the loop starts once weights have come
                 with cpu.phase("collect"):
-                    rollout, ended = collect(slots, policy, learner.frames_per_env)
+                    rollout, ended, memory = collect(slots, policy, learner.frames_per_env, memory)
                 with cpu.phase("send"):
                     traj_pub.put(messages.encode(messages.Trajectory.from_rollout(
                         rollout, worker=cfg.worker_id, seq=seq, policy_version=policy.version, subtasks=subtasks)))

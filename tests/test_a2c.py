@@ -223,8 +223,8 @@ def test_memory_is_reset_at_dones():
     b.images[:3, 0] = 0  # change env 0 before and at its done (step 2) only
     from common.a2c import _evaluate
     with torch.no_grad():
-        _, va, _ = _evaluate(model, a, None)
-        _, vb, _ = _evaluate(model, b, None)
+        _, va, _ = _evaluate(model, a)
+        _, vb, _ = _evaluate(model, b)
     torch.testing.assert_close(va[3:, 0], vb[3:, 0])
     assert not torch.allclose(va[:3, 0], vb[:3, 0])
 
@@ -302,3 +302,47 @@ def test_trainer_on_a_device_matches_the_cpu(device):
     assert next(other.model.parameters()).device.type == device
     for name, array in other.weights("sync").params.items():
         np.testing.assert_allclose(array, ref.weights("sync").params[name], rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("use_memory", [False, True])
+def test_the_learner_replays_what_the_worker_did(use_memory):
+    # The learner's pass over a rollout must give the log-probabilities the worker acted with:
+    # with memory, from the state the worker carried into the rollout, and from zero after an
+    # episode ended inside it (3-step episodes in 5-step rollouts).
+    from common.a2c import _evaluate
+    from common.household import HouseholdEnv
+    from common.policy import Policy
+    from common.rollout import EnvSlots, collect
+
+    torch.manual_seed(0)
+    policy = Policy(ModelConfig(use_memory=use_memory, memory_size=16), seed=1)
+    slots = EnvSlots(4, "M1S1", seed=2, make_env=lambda s: HouseholdEnv(subtask=s, max_steps=3))
+    memory, ended = policy.initial_memory(4), []
+
+    def replayed(rollout):
+        with torch.no_grad():
+            dist, _, _ = _evaluate(policy.model, rollout)
+        return dist.log_prob(torch.from_numpy(rollout.actions).long()).numpy()
+
+    for _ in range(3):
+        rollout, finished, memory = collect(slots, policy, 5, memory)
+        ended += finished
+        np.testing.assert_allclose(replayed(rollout), rollout.logp, atol=1e-5)
+    assert rollout.dones.any() and ended
+    if not use_memory:
+        assert rollout.memory is None and memory is None
+        return
+    assert rollout.memory.shape == (4, 32) and np.abs(rollout.memory).sum() > 0
+    # From a zero state instead of the carried one, the steps before each slot's first done differ.
+    rollout.memory = np.zeros_like(rollout.memory)
+    assert not np.allclose(replayed(rollout), rollout.logp, atol=1e-5)
+
+
+def test_concat_rollouts_joins_memory():
+    a, b = make_rollout(B=2, seed=0), make_rollout(B=3, seed=1)
+    assert concat_rollouts([a, b]).memory is None
+    a.memory, b.memory = np.ones((2, 4), np.float32), np.zeros((3, 4), np.float32)
+    np.testing.assert_array_equal(concat_rollouts([a, b]).memory[:, 0], [1, 1, 0, 0, 0])
+    b.memory = None
+    with pytest.raises(ValueError, match="memory is missing"):
+        concat_rollouts([a, b])

@@ -54,7 +54,8 @@ def test_policy_mission_cache_matches_the_model_and_follows_new_weights():
     for model in (policy.model, ACModel(ModelConfig())):
         if model is not policy.model:
             policy.load(messages.make_weights(1, 0, parameters_to_arrays(model), sync=True))
-        actions, logp = policy(images, directions, tokens)
+        actions, logp, memory = policy(images, directions, tokens)
+        assert memory is None  # the default model is memoryless
         logits = _reference(model, images, directions, tokens)
         assert np.array_equal(actions, logits.argmax(1).numpy())
         expected = torch.log_softmax(logits, 1).gather(1, torch.from_numpy(actions).long()[:, None]).squeeze(1)

@@ -94,3 +94,21 @@ def test_up_runs_to_its_budget_and_leaves_a_run_folder(procs, endpoint, tmp_path
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["frames"] >= 2000 and summary["restarts"] == 0
     assert f"run u: {summary['frames']:,} frames" in procs.log(up)
+
+
+@pytest.mark.parametrize("mode", ["sync", "pipelined"])
+def test_up_trains_and_evaluates_a_model_with_memory(procs, endpoint, tmp_path, mode):
+    # [model] use_memory: each worker carries its slots' LSTM state from rollout to rollout and
+    # sends it with each one; the learner starts its pass from it, the evaluator carries its own.
+    config = tmp_path / "memory.toml"
+    config.write_text("[model]\nuse_memory = true\nmemory_size = 32\n")
+    run_dir = tmp_path / "up"
+    up = procs.start("up", "--listen", endpoint, "--run", "m", "--run-dir", str(run_dir), "--workers", "2",
+                     "--envs-per-worker", "4", "--frames", "3000", "--mode", mode, "--eval-every", "1000",
+                     "--eval-episodes", "2", "--config", str(config), "--no-progress", name="up")
+    assert up.wait(150) == 0, procs.log(up)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["frames"] >= 3000 and summary["restarts"] == 0
+    assert metrics(run_dir)[-1]["counts/rejected"] == 0  # every rollout carried a state of the model's width
+    rows = (run_dir / "eval.csv").read_text().splitlines()
+    assert len(rows) >= 3, rows  # the header, the untrained model's row, at least one after training

@@ -12,6 +12,7 @@ kind and the services' counts.
 from __future__ import annotations
 
 import collections
+import dataclasses
 import json
 import math
 import os
@@ -61,14 +62,16 @@ def episode(ret: float = 0.5) -> messages.Episode:
                             outcome="success")
 
 
-def trainable_trajectory(policy_version: int) -> bytes:
-    """A rollout the learner accepts and trains on (ids inside the model's tables, every mission non-empty)."""
+def trainable_trajectory(policy_version: int, seq: int = 0, memory: np.ndarray | None = None) -> bytes:
+    """A rollout the learner accepts and trains on (ids inside the model's tables, every mission non-empty),
+    unless it carries a `memory` the learner's memoryless model has no use for."""
     r = make_rollout(t=5, b=2, length=12)
     r.images[:] = 1
     r.last_images[:] = 1
     r.tokens[..., 0] = 1
     r.last_tokens[..., 0] = 1
-    return messages.encode(messages.Trajectory.from_rollout(r, worker="w0", seq=0, policy_version=policy_version,
+    r.memory = memory
+    return messages.encode(messages.Trajectory.from_rollout(r, worker="w0", seq=seq, policy_version=policy_version,
                                                             subtasks=["M1S1"] * r.num_envs))
 
 
@@ -97,6 +100,11 @@ def _nan(body: dict, value: int) -> bool:
     return True
 
 
+def _optional(body: dict) -> set[str]:
+    """The fields of the body's kind that may be absent (they have a default)."""
+    return {f.name for f in dataclasses.fields(messages.KINDS[body["kind"]]) if f.default is not dataclasses.MISSING}
+
+
 def _break(body: dict, how: str, key: str, value: int) -> dict:
     """A surely invalid variant of a valid message body."""
     body = dict(body)
@@ -104,6 +112,8 @@ def _break(body: dict, how: str, key: str, value: int) -> dict:
         body["v"] = value if value != messages.SCHEMA_VERSION else 99
     elif how == "wrong_kind":
         body["kind"] = "nope"
+    elif how == "drop" and key in _optional(body):
+        body[key] = "text"  # absent, it would be valid: nil
     elif how == "drop":
         body.pop(key)
     elif how == "wrong_type":
@@ -285,6 +295,14 @@ def test_learner_and_teacher_reject_and_count_everything(procs, endpoint, tmp_pa
         n_traj = fuzz(session, topics.trajectories(RUN, "w0"), valid["trajectory"], 2**20, EXAMPLES, sent,
                       "trajectories -> learner", replay=good)
         n_traj += sent.by_key["trajectories -> learner"]["replay"]
+        # Well-formed rollouts at the current version whose recurrent state the learner's
+        # memoryless model cannot take: refused, not trained on (the version stays 1 below).
+        traj_pub = reliable_publisher(session, topics.trajectories(RUN, "w0"))
+        for seq in range(1, 4):
+            traj_pub.put(trainable_trajectory(policy_version=1, seq=seq, memory=np.zeros((2, 8), np.float32)))
+            sent.by_key["trajectories -> learner"]["memory_width"] += 1
+        traj_pub.undeclare()
+        n_traj += 3
         # A replayed episode is a valid one (the same seed recurs when a worker restarts): the teacher takes it.
         n_ep = fuzz(session, topics.episodes(RUN, "w0"), valid["episode"], 64 * 1024, EXAMPLES, sent,
                     "episodes -> teacher", replay=valid["episode"])

@@ -47,6 +47,30 @@ def test_trajectory_round_trip():
         np.testing.assert_array_equal(getattr(r0, name), getattr(r1, name))
 
 
+
+def test_trajectory_memory_travels_and_may_be_absent():
+    r = make_rollout()
+    r.memory = np.arange(3 * 8, dtype=np.float32).reshape(3, 8)
+    t = m.Trajectory.from_rollout(r, worker="w0", seq=0, policy_version=0, subtasks=["M1S1"] * 3)
+    np.testing.assert_array_equal(m.decode(m.encode(t), m.Trajectory).rollout().memory, r.memory)
+    body = msgpack.unpackb(m.encode(make_trajectory()), raw=False)
+    assert body["memory"] is None  # a memoryless model's
+    del body["memory"]  # a peer from before the field: the same as nil
+    assert m.decode(msgpack.packb(body), m.Trajectory).memory is None
+
+
+@pytest.mark.parametrize("memory, match", [
+    (np.zeros((2, 8), np.float32), "memory has shape"),  # not one row per env (3)
+    (np.full((3, 8), np.nan, np.float32), "NaN"),
+    (np.zeros((3, 8), np.int32), "dtype"),
+    (np.zeros(3, np.float32), "dimensions"),
+])
+def test_bad_trajectory_memory_is_named(memory, match):
+    body = msgpack.unpackb(m.encode(make_trajectory()), raw=False)
+    body["memory"] = m.encode_array(memory)
+    with pytest.raises(m.MessageError, match=match):
+        m.decode(msgpack.packb(body), m.Trajectory)
+
 def test_plain_msgpack_reads_a_payload():
     body = msgpack.unpackb(m.encode(make_trajectory()), raw=False)
     assert body["v"] == m.SCHEMA_VERSION and body["kind"] == "trajectory"

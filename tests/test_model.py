@@ -195,7 +195,7 @@ def test_acting_from_the_actor_head_matches_the_full_forward(greedy):
     directions = rng.integers(0, 4, 12).astype(np.uint8)
     tokens = np.zeros((12, 8), np.uint8)
     tokens[:, :3] = rng.integers(1, 30, (12, 3))
-    actions, logp = policy(images, directions, tokens)
+    actions, logp, _ = policy(images, directions, tokens)
     with torch.no_grad():
         dist, _, _ = policy.model(torch.from_numpy(images), torch.from_numpy(directions), torch.from_numpy(tokens))
     torch.testing.assert_close(torch.from_numpy(logp), dist.log_prob(torch.from_numpy(actions).long()))
