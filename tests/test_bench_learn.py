@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+from pathlib import Path
 
 import pytest
 
@@ -78,3 +79,17 @@ def test_sweep_resumes_and_measures_a_changed_setting_again(tmp_path):
     again = sweep.done_runs(out)
     assert len(again) == 3 and again[-1]["setting"] == "adam" and again[-1]["sha"] != records[1]["sha"]
     assert json.loads((out / "runs.jsonl").read_text().splitlines()[-1])["changes"] == {"a2c": {"optimizer": "rmsprop"}}
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[1] / "lab" / "sweeps").glob("*.toml")),
+                         ids=lambda p: p.name)
+def test_every_sweep_file_holds_valid_settings(path, tmp_path):
+    # A misspelt key in a sweep file would otherwise surface hours into the sweep, at its run.
+    from cli import _configs
+    from common.config import dump_toml
+
+    _, settings, _ = sweep.load_sweep(path)
+    for s in settings:
+        config = tmp_path / f"{s.name}.toml"
+        config.write_text(dump_toml(s.tables))
+        _configs(config, zenoh={}, up={}, learner={}, worker={}, eval={})
