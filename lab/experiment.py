@@ -487,6 +487,7 @@ def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) 
     """Run (or resume) every run of the suite, `jobs` at a time, and evaluate each final checkpoint;
     0 when all are done, 1 otherwise (stopped, failed runs, or runs left out of the time box)."""
     from common.checkpoint import remove_stale_temps
+    from common.folder_lock import held_by_another
     from common.lifecycle import lower_priority, restore_priority
 
     specs = plan(cfg.suite, scale=cfg.scale, seeds=cfg.seeds, first_seed=cfg.first_seed, only=cfg.only)
@@ -532,6 +533,11 @@ def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) 
                     break
                 todo.pop(0)
                 pace.held.discard(spec.id)
+                busy = held_by_another(run_dir)  # before clear_attempt, which would take that process's files
+                if busy:
+                    failed.append(spec.id)
+                    log.error("not starting %s: %s", spec.id, busy)
+                    continue
                 resume = (run_dir / "checkpoint.pt").exists()
                 if not resume and clear_attempt(run_dir):
                     log.info("%s starts afresh: removed what an attempt without a checkpoint left", spec.id)

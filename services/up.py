@@ -152,7 +152,16 @@ EVAL_FINISH_S = 600.0
 
 
 def run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_cfg=None, eval_cfg=None) -> int:
-    """Run everything until the learner finishes or `stop` is set; returns an exit status."""
+    """Run everything until the learner finishes or `stop` is set; returns an exit status.
+
+    FolderInUse, before anything in the run folder is touched, if another process holds it."""
+    from common.folder_lock import hold_folder
+
+    with hold_folder(up.folder):
+        return _run(up, learner_cfg, worker_cfg, stop, teacher_cfg, eval_cfg)
+
+
+def _run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_cfg, eval_cfg) -> int:
     from common.checkpoint import remove_stale_temps, write_atomic
 
     folder = up.folder
