@@ -645,7 +645,8 @@ def evaluate(
     from common.training import load_model
 
     torch.set_num_threads(1)
-    model, version, frames = load_model(checkpoint, model_cfg)
+    with _CliError():
+        model, version, frames = load_model(checkpoint, model_cfg)
     cpu = time.process_time()
     results: dict[str, dict] = {}
     for mode in ("greedy", "sample") if policy == "both" else (policy,):

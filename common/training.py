@@ -87,8 +87,13 @@ def save_snapshot(folder: Path, model: torch.nn.Module, version: int, frames: in
 
 
 def load_model(path: str | Path, model_cfg: ModelConfig) -> tuple[ACModel, int, int]:
-    """(model, version, frames) from a checkpoint, for evaluation."""
+    """(model, version, frames) from a checkpoint, for evaluation; ValueError if it holds another model."""
     state = checkpoint.load_torch(path)
     model = ACModel(model_cfg)
-    model.load_state_dict(state["model"])
+    try:
+        model.load_state_dict(state["model"])
+    except RuntimeError as exc:
+        detail = " ".join(str(exc).split())  # torch lists missing, unexpected and mis-shaped tensors, line by line
+        raise ValueError(f"checkpoint {path} holds another model than the [model] config given (a run's model is "
+                         f"in its config.json; pass the run's --config): {detail[:400]}") from None
     return model.eval(), int(state["version"]), int(state["frames"])

@@ -91,3 +91,21 @@ def test_help_of_every_command():
         result = runner.invoke(app, [*cmd, "--help"])
         assert result.exit_code == 0, (cmd, result.output)
         assert "Usage" in result.output
+
+
+def test_evaluating_a_checkpoint_of_another_model_names_the_config(tmp_path):
+    import json
+
+    from common.model import ACModel, ModelConfig
+    from common.training import save_snapshot
+
+    path = save_snapshot(tmp_path, ACModel(ModelConfig(use_memory=True, memory_size=16)), version=3, frames=100)
+    result = run(["evaluate", str(path), "--episodes", "1"])
+    assert result.exit_code == 2 and "holds another model than the [model] config given" in result.output, result.output
+    assert "memory_rnn" in result.output and "Traceback" not in result.output
+    (tmp_path / "m.toml").write_text("[model]\nuse_memory = true\nmemory_size = 16\n")
+    result = run(["evaluate", str(path), "--episodes", "1", "--subtask", "M1S1", "--config", str(tmp_path / "m.toml"),
+                  "--json"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.output.strip().splitlines()[-1])
+    assert report["frames"] == 100 and report["results"]["M1S1"]["sample"]["episodes"] == 1
