@@ -721,21 +721,24 @@ def sweep(
     out: Annotated[Path, typer.Option("--out", help="Folder of runs.jsonl, table.md, sweep.png and the settings' configs.")] = Path("results/sweep"),
     only: Annotated[Optional[list[str]], typer.Option("--only", help="Settings to run (repeatable; default all).")] = None,
     seed: Annotated[Optional[list[int]], typer.Option("--seed", help="Seeds to run (repeatable; default 0 .. [sweep] seeds - 1).")] = None,
+    within: Annotated[Optional[float], typer.Option("--within", help="Hours: a run that would end past them (the longest of its task so far says) is left for the next command, exit status 1.")] = None,
 ) -> None:
     """Settings of tscl up compared by frames and seconds to held-out success (resumable: run it again to go on)."""
+    import signal
+    import sys
+
     from lab import sweep as sweep_lab
-    from lab.bench_learn import reached_text
 
     with _CliError():
         sweep_lab.load_sweep(file)
-
-    def log(r) -> None:
-        typer.echo(f"{r['setting']} {r['subtask']} seed {r['seed']}: {reached_text(r['reached'])}; {r['fps']:,.0f} frames/s",
-                   err=True)
-
+    # SIGTERM unwinds like Ctrl-C, so the run in progress stops its processes (it is measured again next time).
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     with _CliError():
-        sweep_lab.run(file, out, only=tuple(only or ()), seeds=tuple(seed or ()), log=log)
-    typer.echo((out / "table.md").read_text())
+        left = sweep_lab.run(file, out, only=tuple(only or ()), seeds=tuple(seed or ()), within=within,
+                             log=lambda text: typer.echo(text, err=True))
+    if (out / "table.md").exists():
+        typer.echo((out / "table.md").read_text())
+    raise typer.Exit(1 if left else 0)
 
 
 @app.command()

@@ -16,18 +16,22 @@ The sweep file is TOML:
 Each (setting, task, seed) is one run, appended to `<out>/runs.jsonl` as soon as it ends with
 the setting's config and its hash; a run already there with the same hash is not run again,
 so the same command resumes a sweep, and a setting whose config changed is measured anew.
-`<out>/table.md` and `<out>/sweep.png` are rewritten after every run.
+A run cut off mid-way is lost (it is measured again), so a sweep that spans sessions takes a
+time box (`within` hours): a run that the longest run of its task so far says would not end
+in it is left for the next command. `<out>/table.md` and `<out>/sweep.png` are rewritten after
+every run.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import time
 import tomllib
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
-from lab.bench_learn import BenchLearnConfig, measure, parse_task, record, summarise
+from lab.bench_learn import BenchLearnConfig, measure, parse_task, reached_text, record, summarise
 
 RUNS_NAME = "runs.jsonl"
 
@@ -71,46 +75,64 @@ def load_sweep(path: str | Path) -> tuple[BenchLearnConfig, list[Setting], dict]
 
 
 def done_runs(out: Path) -> list[dict]:
+    """The runs recorded in out/runs.jsonl (a line torn by a kill is not one)."""
+    from common.runlog import whole_lines
+
     path = out / RUNS_NAME
     if not path.exists():
         return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return [json.loads(line) for line in whole_lines(path.read_bytes()) if line.strip()]
+
+
+def expected_seconds(records: list[dict], subtask: str) -> float | None:
+    """What a run on `subtask` may take: the longest one so far (a run stops early once every
+    threshold is passed, so the longest is the one that went to the budget); None before any."""
+    seconds = [r["seconds"] for r in records if r["subtask"] == subtask]
+    return max(seconds) if seconds else None
 
 
 def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds: tuple[int, ...] = (),
-        log=None) -> list[dict]:
-    """Run every (setting, task, seed) not already in out/runs.jsonl, seed-major; returns all records.
+        within: float | None = None, log=print, clock=time.monotonic) -> int:
+    """Run every (setting, task, seed) not already in out/runs.jsonl, seed-major; returns how many
+    are left (0: the sweep is complete), each line of progress through `log`.
 
-    `only` and `seeds` narrow it to some settings and seeds (default: all, seeds 0..[sweep] seeds - 1)."""
+    `only` and `seeds` narrow it to some settings and seeds (default: all, seeds 0..[sweep] seeds - 1);
+    with `within` (hours), the runs that would end past it are left for the next command."""
     from common.config import dump_toml
+    from common.runlog import cut_torn_tail
 
+    if within is not None and not within > 0:
+        raise ValueError(f"--within must be > 0 hours, got {within}")
+    deadline = None if within is None else clock() + within * 3600
     bench, settings, changes = load_sweep(path)
     unknown = set(only) - {s.name for s in settings}
     if unknown:
         raise ValueError(f"--only: {', '.join(sorted(unknown))} not in the sweep (its settings: {', '.join(s.name for s in settings)})")
     out = Path(out)
     (out / "configs").mkdir(parents=True, exist_ok=True)
+    if (out / RUNS_NAME).exists():
+        cut_torn_tail(out / RUNS_NAME)  # the next run's line must not join a torn one
     have = {(r["setting"], r["subtask"], r["seed"], r["sha"]) for r in done_runs(out)}
     if any(s < 0 for s in seeds):
         raise ValueError(f"--seed must be >= 0, got {min(seeds)}")
-    for seed in seeds or range(bench.seeds):
-        for task in bench.tasks:
-            for s in settings:
-                if only and s.name not in only:
-                    continue
-                if (s.name, parse_task(task)[0], seed, s.sha) in have:
-                    continue
-                config = out / "configs" / f"{s.name}.toml"
-                config.write_text(dump_toml(s.tables))
-                r = measure(replace(bench, config=str(config)), "up", task, seed)
-                row = {"setting": s.name, "sha": s.sha, "changes": changes[s.name], "commit": _commit(), **record(r)}
-                with open(out / RUNS_NAME, "a") as f:
-                    f.write(json.dumps(row) + "\n")
-                if log is not None:
-                    log(row)
-                write_results(out, [x.name for x in settings])
+    todo = [(seed, task, s) for seed in seeds or range(bench.seeds) for task in bench.tasks for s in settings
+            if not (only and s.name not in only) and (s.name, parse_task(task)[0], seed, s.sha) not in have]
+    for i, (seed, task, s) in enumerate(todo):
+        expected = expected_seconds(done_runs(out), parse_task(task)[0])
+        if deadline is not None and expected is not None and clock() + expected > deadline:
+            log(f"not starting {s.name} {task} seed {seed}: a run may take {expected / 60:.0f} min, past the time box; "
+                f"{len(todo) - i} runs left, run the same command again to go on")
+            return len(todo) - i
+        config = out / "configs" / f"{s.name}.toml"
+        config.write_text(dump_toml(s.tables))
+        r = measure(replace(bench, config=str(config)), "up", task, seed)
+        row = {"setting": s.name, "sha": s.sha, "changes": changes[s.name], "commit": _commit(), **record(r)}
+        with open(out / RUNS_NAME, "a") as f:
+            f.write(json.dumps(row) + "\n")
+        log(f"{s.name} {row['subtask']} seed {seed}: {reached_text(row['reached'])}; {row['fps']:,.0f} frames/s")
+        write_results(out, [x.name for x in settings])
     write_results(out, [x.name for x in settings])
-    return done_runs(out)
+    return 0
 
 
 def _commit() -> str | None:

@@ -66,19 +66,36 @@ def test_sweep_resumes_and_measures_a_changed_setting_again(tmp_path):
             "[base.up]\nworkers = 1\nenvs_per_worker = 4\n[settings.small]\n[settings.adam.a2c]\noptimizer = 'adam'\n")
     path.write_text(text)
     out = tmp_path / "out"
-    sweep.run(path, out)
+    assert sweep.run(path, out) == 0
     records = sweep.done_runs(out)
     assert [r["setting"] for r in records] == ["small", "adam"]
     assert records[1]["changes"] == {"a2c": {"optimizer": "adam"}}
     assert (out / "table.md").read_text().count("| M1S1 |") == 2 and (out / "sweep.png").stat().st_size > 0
     assert "optimizer = \"adam\"" in (out / "configs" / "adam.toml").read_text()
-    sweep.run(path, out)  # nothing left to do
+    assert sweep.run(path, out) == 0  # nothing left to do
     assert len(sweep.done_runs(out)) == 2
     path.write_text(text.replace("'adam'", "'rmsprop'"))
     sweep.run(path, out, only=("adam",))
     again = sweep.done_runs(out)
     assert len(again) == 3 and again[-1]["setting"] == "adam" and again[-1]["sha"] != records[1]["sha"]
     assert json.loads((out / "runs.jsonl").read_text().splitlines()[-1])["changes"] == {"a2c": {"optimizer": "rmsprop"}}
+
+
+def test_a_sweep_leaves_a_run_that_would_not_fit_its_time_box(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text("[sweep]\ntasks = ['M1S1:1.0']\nseeds = 1\n[settings.small]\n[settings.adam.a2c]\noptimizer = 'adam'\n")
+    _, settings, _ = sweep.load_sweep(path)
+    out = tmp_path / "out"
+    out.mkdir()
+    done = json.dumps({"setting": "small", "sha": settings[0].sha, "subtask": "M1S1", "seed": 0, "seconds": 600.0})
+    (out / "runs.jsonl").write_text(done + "\n" + '{"setting": "ad')  # and a line torn by a kill
+    lines = []
+    assert sweep.run(path, out, within=0.1, log=lines.append) == 1  # 6 minutes, and a run may take 10
+    assert lines == ["not starting adam M1S1:1.0 seed 0: a run may take 10 min, past the time box; "
+                     "1 runs left, run the same command again to go on"]
+    assert (out / "runs.jsonl").read_text() == done + "\n"  # the torn line cut off, nothing run
+    with pytest.raises(ValueError, match="--within must be > 0"):
+        sweep.run(path, out, within=0)
 
 
 @pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[1] / "lab" / "sweeps").glob("*.toml")),
