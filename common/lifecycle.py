@@ -54,6 +54,22 @@ def keep_large_buffers() -> bool:
     return bool(mallopt(m_mmap_threshold, 16 << 20)) and bool(mallopt(m_trim_threshold, 64 << 20))
 
 
+def stop_with_parent() -> bool:
+    """Ask the kernel (Linux) for a SIGTERM when the parent dies, so that the children of a killed
+    `tscl up` checkpoint and stop instead of training on as orphans; False where it cannot be asked."""
+    parent = os.getppid()
+    try:
+        prctl = ctypes.CDLL(None).prctl
+    except (OSError, AttributeError):
+        return False
+    pr_set_pdeathsig = 1  # linux/prctl.h
+    if prctl(pr_set_pdeathsig, signal.SIGTERM, 0, 0, 0) != 0:
+        return False
+    if os.getppid() != parent:  # the parent died before the request: no signal will come
+        os.kill(os.getpid(), signal.SIGTERM)
+    return True
+
+
 def thread_excepthook(args: threading.ExceptHookArgs) -> None:
     """A thread that dies of an OSError logs one line; anything else keeps its traceback.
 

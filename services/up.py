@@ -80,7 +80,10 @@ class UpConfig:
 
 
 def _child(target: str, cfg: Any, log_path: str) -> None:
-    """Spawned child: send its output to its log file, then run the service's main()."""
+    """Spawned child: stop when `tscl up` dies, send its output to its log file, then run the service's main()."""
+    from common.lifecycle import stop_with_parent
+
+    stop_with_parent()
     fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
     os.dup2(fd, 1)
     os.dup2(fd, 2)

@@ -59,12 +59,13 @@ class Procs:
             return p.wait(5)
 
     def cleanup(self) -> None:
+        # The whole group even when its leader has exited: a test may have killed the leader alone.
         for p, _ in self.procs:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
             if p.poll() is None:
-                try:
-                    os.killpg(p.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
                 p.wait(5)
 
 

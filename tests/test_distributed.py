@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import signal
 import time
+from pathlib import Path
 
 import pytest
 
@@ -112,3 +113,27 @@ def test_up_trains_and_evaluates_a_model_with_memory(procs, endpoint, tmp_path, 
     assert metrics(run_dir)[-1]["counts/rejected"] == 0  # every rollout carried a state of the model's width
     rows = (run_dir / "eval.csv").read_text().splitlines()
     assert len(rows) >= 3, rows  # the header, the untrained model's row, at least one after training
+
+
+def _alive(pid: int) -> bool:
+    """Running, not a zombie waiting to be reaped (a container's init may never reap it)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_the_services_of_a_killed_up_checkpoint_and_stop(procs, endpoint, tmp_path):
+    # A SIGKILL leaves `tscl up` no chance to stop its children: the kernel's parent-death signal
+    # must, or they train on as orphans on the shared cores.
+    run_dir = tmp_path / "up"
+    up = procs.start("up", "--listen", endpoint, "--run", "k", "--run-dir", str(run_dir), "--workers", "2",
+                     "--envs-per-worker", "4", "--frames", "100000000", "--no-progress", name="up")
+    wait_for(lambda: last_frames(run_dir) > 0, 120, what="training")
+    children = [int(c) for c in Path(f"/proc/{up.pid}/task/{up.pid}/children").read_text().split()]
+    assert len(children) >= 3, children  # the learner, two workers (and multiprocessing's resource tracker)
+    up.send_signal(signal.SIGKILL)
+    up.wait(10)
+    wait_for(lambda: not any(_alive(c) for c in children), 60, what="every child of the killed tscl up to stop")
+    assert "SIGTERM received, stopping" in (run_dir / "logs" / "learner.log").read_text()
+    assert (run_dir / "checkpoint.pt").exists()
