@@ -197,7 +197,9 @@ def measure(cfg: BenchLearnConfig, system: str, task: str, seed: int, log=None) 
     """Train `system` on `task` with `seed` until every threshold is passed (or max_frames)."""
     subtask, thresholds = parse_task(task)
     run = Run(system, subtask, seed, thresholds)
-    with tempfile.TemporaryDirectory(prefix="tscl-bench-learn-") as tmp:
+    # A `tscl up` killed below (a timeout, an error) has its services checkpoint as they stop, maybe
+    # while the folder is removed: what is left then is not worth failing the measurement for.
+    with tempfile.TemporaryDirectory(prefix="tscl-bench-learn-", ignore_cleanup_errors=True) as tmp:
         folder = Path(tmp)
         snaps = folder / "snapshots"
         snaps.mkdir()
