@@ -84,11 +84,16 @@ def done_runs(out: Path) -> list[dict]:
     return [json.loads(line) for line in whole_lines(path.read_bytes()) if line.strip()]
 
 
+RUN_OVERHEAD_S = 60.0
+"""What a run takes beyond its recorded seconds (to its last snapshot): start-up, the last evaluation."""
+
+
 def expected_seconds(records: list[dict], subtask: str) -> float | None:
     """What a run on `subtask` may take: the longest one so far (a run stops early once every
-    threshold is passed, so the longest is the one that went to the budget); None before any."""
+    threshold is passed, so the longest is the one that went to the budget) and the overhead;
+    None before any."""
     seconds = [r["seconds"] for r in records if r["subtask"] == subtask]
-    return max(seconds) if seconds else None
+    return max(seconds) + RUN_OVERHEAD_S if seconds else None
 
 
 def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds: tuple[int, ...] = (),

@@ -90,8 +90,8 @@ def test_a_sweep_leaves_a_run_that_would_not_fit_its_time_box(tmp_path):
     done = json.dumps({"setting": "small", "sha": settings[0].sha, "subtask": "M1S1", "seed": 0, "seconds": 600.0})
     (out / "runs.jsonl").write_text(done + "\n" + '{"setting": "ad')  # and a line torn by a kill
     lines = []
-    assert sweep.run(path, out, within=0.1, log=lines.append) == 1  # 6 minutes, and a run may take 10
-    assert lines == ["not starting adam M1S1:1.0 seed 0: a run may take 10 min, past the time box; "
+    assert sweep.run(path, out, within=0.1, log=lines.append) == 1  # 6 minutes, and a run may take 11
+    assert lines == ["not starting adam M1S1:1.0 seed 0: a run may take 11 min, past the time box; "
                      "1 runs left, run the same command again to go on"]
     assert (out / "runs.jsonl").read_text() == done + "\n"  # the torn line cut off, nothing run
     with pytest.raises(ValueError, match="--within must be > 0"):
