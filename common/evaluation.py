@@ -8,7 +8,10 @@ from common.rollout import EVAL_SEEDS
 
 
 def evaluate(policy, subtask: str, episodes: int, *, batch: int = 256, first_seed: int = EVAL_SEEDS[0]) -> dict[str, float]:
-    """Run `episodes` episodes with seeds first_seed, first_seed+1, ...; every one is counted, long or short."""
+    """Run `episodes` episodes with seeds first_seed, first_seed+1, ...; every one is counted, long or short.
+
+    `policy` acts as `common.policy.Policy` does: `policy(images, directions, tokens, memory) ->
+    (actions, logp, memory)`, and `policy.initial_memory(n)` (None for a memoryless one)."""
     from common import tokenizer
     from common.household import HouseholdEnv
 

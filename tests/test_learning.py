@@ -24,11 +24,17 @@ def random_policy_success(episodes: int) -> float:
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)
 
-    def act(images, directions, tokens):
-        n = len(images)
-        return rng.integers(0, 5, n).astype(np.uint8), np.full(n, -np.log(5.0), np.float32)
+    class Uniform:
+        """A memoryless policy of uniformly random actions, acting as `common.policy.Policy` does."""
 
-    return evaluate(act, "M1S1", episodes)["success_rate"]
+        def initial_memory(self, n):
+            return None
+
+        def __call__(self, images, directions, tokens, memory=None):
+            n = len(images)
+            return rng.integers(0, 5, n).astype(np.uint8), np.full(n, -np.log(5.0), np.float32), None
+
+    return evaluate(Uniform(), "M1S1", episodes)["success_rate"]
 
 
 def test_trained_policy_beats_random_on_unseen_seeds(procs, endpoint, tmp_path):
