@@ -16,9 +16,10 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help texts name TOML tables like [sweep]: print them, do not parse them as markup
 )
-env_app = typer.Typer(help="Inspect the household environment.", no_args_is_help=True)
-bench_app = typer.Typer(help="Benchmarks that print figures.", no_args_is_help=True)
+env_app = typer.Typer(help="Inspect the household environment.", no_args_is_help=True, rich_markup_mode=None)
+bench_app = typer.Typer(help="Benchmarks that print figures.", no_args_is_help=True, rich_markup_mode=None)
 app.add_typer(env_app, name="env")
 app.add_typer(bench_app, name="bench")
 

@@ -93,6 +93,17 @@ def test_help_of_every_command():
         assert "Usage" in result.output
 
 
+@pytest.mark.parametrize(
+    "cmd, shown",
+    [(["sweep"], "[settings.NAME.TABLE]"), (["bench", "train"], "[x<envs per worker>]")],
+)
+def test_help_shows_square_brackets_as_written(cmd, shown):
+    # Rich markup would take "[sweep]" for a style tag and drop it from the help.
+    result = runner.invoke(app, [*cmd, "--help"], terminal_width=200)
+    assert result.exit_code == 0, result.output
+    assert shown in result.output
+
+
 def test_evaluating_a_checkpoint_of_another_model_names_the_config(tmp_path):
     import json
 
