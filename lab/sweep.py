@@ -126,8 +126,10 @@ def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds:
         expected = expected_seconds(done_runs(out), parse_task(task)[0])
         if deadline is not None and expected is not None and clock() + expected > deadline:
             log(f"not starting {s.name} {task} seed {seed}: a run may take {expected / 60:.0f} min, past the time box; "
-                f"{len(todo) - i} runs left, run the same command again to go on")
+                f"{len(todo) - i} run{'s' if len(todo) - i > 1 else ''} left, run the same command again to go on")
             return len(todo) - i
+        log(f"run {i + 1} of {len(todo)}: {s.name} {task} seed {seed}"
+            + ("" if expected is None else f", about {expected / 60:.0f} min"))
         config = out / "configs" / f"{s.name}.toml"
         config.write_text(dump_toml(s.tables))
         r = measure(replace(bench, config=str(config)), "up", task, seed)

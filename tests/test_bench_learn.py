@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -66,7 +67,10 @@ def test_sweep_resumes_and_measures_a_changed_setting_again(tmp_path):
             "[base.up]\nworkers = 1\nenvs_per_worker = 4\n[settings.small]\n[settings.adam.a2c]\noptimizer = 'adam'\n")
     path.write_text(text)
     out = tmp_path / "out"
-    assert sweep.run(path, out) == 0
+    lines = []
+    assert sweep.run(path, out, log=lines.append) == 0
+    assert lines[0] == "run 1 of 2: small M1S1:1.0 seed 0"  # no run of the task yet to say how long
+    assert re.fullmatch(r"run 2 of 2: adam M1S1:1.0 seed 0, about \d+ min", lines[2]), lines
     records = sweep.done_runs(out)
     assert [r["setting"] for r in records] == ["small", "adam"]
     assert records[1]["changes"] == {"a2c": {"optimizer": "adam"}}
@@ -92,7 +96,7 @@ def test_a_sweep_leaves_a_run_that_would_not_fit_its_time_box(tmp_path):
     lines = []
     assert sweep.run(path, out, within=0.1, log=lines.append) == 1  # 6 minutes, and a run may take 11
     assert lines == ["not starting adam M1S1:1.0 seed 0: a run may take 11 min, past the time box; "
-                     "1 runs left, run the same command again to go on"]
+                     "1 run left, run the same command again to go on"]
     assert (out / "runs.jsonl").read_text() == done + "\n"  # the torn line cut off, nothing run
     with pytest.raises(ValueError, match="--within must be > 0"):
         sweep.run(path, out, within=0)
