@@ -334,6 +334,7 @@ def bench_learn(
     from lab.bench_learn import BenchLearnConfig, reached_text, record, run as measure, summarise
 
     with _CliError():
+        check_config(config)
         cfg = BenchLearnConfig(tasks=tuple(task or BenchLearnConfig.tasks), systems=tuple(system or BenchLearnConfig.systems),
                                seeds=seeds, eval_every=eval_every, episodes=episodes, max_frames=max_frames,
                                config=_str(config))
@@ -378,7 +379,7 @@ def bench_learn(
 RunOpt = Annotated[Optional[str], typer.Option("--run", help="Run name; keys live under tscl/<run>/.")]
 ConnectOpt = Annotated[Optional[list[str]], typer.Option("--connect", help="zenoh endpoint to connect to (repeatable), e.g. tcp/10.0.0.5:7447.")]
 ZenohConfigOpt = Annotated[Optional[Path], typer.Option("--zenoh-config", help="zenoh JSON5 config file (TLS, auth, access control).")]
-ConfigOpt = Annotated[Optional[Path], typer.Option("--config", help="TOML file with tables up, learner, worker, teacher, curriculum, eval, model, a2c, zenoh.")]
+ConfigOpt = Annotated[Optional[Path], typer.Option("--config", help="TOML file with tables up, learner, worker, teacher, curriculum, eval, model, a2c, zenoh (any others are refused).")]
 RunDirOpt = Annotated[Optional[Path], typer.Option("--run-dir", help="Run folder for checkpoints, logs and metrics.")]
 DeviceOpt = Annotated[Optional[str], typer.Option("--device", help="torch device of the learner (and evaluator): cpu, cuda, cuda:1, ...")]
 ModeOpt = Annotated[Optional[str], typer.Option("--mode", help="sync (true A2C rounds), pipelined (rounds one version behind, V-trace) or async (V-trace).")]
@@ -411,9 +412,12 @@ def _str(x: Optional[Path]) -> Optional[str]:
     return None if x is None else str(x)
 
 
+CONFIG_TABLES = ("up", "learner", "worker", "teacher", "curriculum", "eval", "model", "a2c", "zenoh")
+
+
 def _configs(config: Optional[Path], *, zenoh: dict, curriculum: Optional[dict] = None, **sections: dict):
     """Build the named service configs from the TOML file, then the CLI overrides on top."""
-    from common.config import build, load_toml, overrides, section
+    from common.config import ConfigError, build, load_toml, overrides, section
     from services.learner import LearnerConfig
     from services.teacher import TeacherConfig
     from services.up import UpConfig
@@ -423,6 +427,10 @@ def _configs(config: Optional[Path], *, zenoh: dict, curriculum: Optional[dict] 
 
     classes = {"up": UpConfig, "learner": LearnerConfig, "worker": WorkerConfig, "teacher": TeacherConfig, "eval": EvalConfig}
     data = load_toml(config)
+    unknown = [t for t in data if t not in CONFIG_TABLES]
+    if unknown:  # a misspelt table would otherwise be ignored, and the run go on without it
+        raise ConfigError(f"config file {str(config)!r}: {unknown[0]!r} is not a known table; "
+                          f"the tables are {', '.join(CONFIG_TABLES)}")
     curriculum = curriculum or {}
     zen = {**section(data, "zenoh"), **overrides(**zenoh)}
     out = {}
@@ -438,6 +446,12 @@ def _configs(config: Optional[Path], *, zenoh: dict, curriculum: Optional[dict] 
             values = {"curriculum": {**section(data, "curriculum"), **overrides(**curriculum)}, **values}
         out[name] = build(classes[name], values, name)
     return out
+
+
+def check_config(config: Optional[Path]) -> None:
+    """Build every service's config from the file, as the runs a tool starts will: a bad value
+    fails at once, not when a run that uses it starts."""
+    _configs(config, zenoh={}, up={}, learner={}, worker={}, teacher={}, eval={})
 
 
 def _toml_tables(config: Optional[Path]) -> set[str]:
@@ -705,6 +719,7 @@ def experiment(
     from lab import progress as progress_lab
 
     with _CliError():
+        check_config(config)
         cfgs = [experiment_service.ExperimentConfig(
             suite=name, out=str(out), scale=scale, seeds=n, first_seed=first_seed, jobs=jobs, only=tuple(only or ()),
             workers=workers, envs_per_worker=envs_per_worker, mode=mode, eval_episodes=eval_episodes,

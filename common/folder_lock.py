@@ -22,24 +22,25 @@ class FolderInUse(ValueError):
     """The run folder asked for is held by another live process."""
 
 
-def _try_lock(folder: Path) -> int:
-    """An open descriptor of the folder's lock file, locked; FolderInUse if another process holds it."""
+def _try_lock(folder: Path, kind: str = "run folder", option: str = "--run-dir") -> int:
+    """An open descriptor of the folder's lock file, locked; FolderInUse if another process holds it
+    (naming the folder as `kind`, and `option`, the way to give another)."""
     fd = os.open(Path(folder) / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
         os.close(fd)
-        raise FolderInUse(f"run folder {folder} is in use by another process (pid {holder}); "
-                          "stop it, or give another --run-dir") from None
+        raise FolderInUse(f"{kind} {folder} is in use by another process (pid {holder}); "
+                          f"stop it, or give another {option}") from None
     return fd
 
 
 @contextlib.contextmanager
-def hold_folder(folder: str | Path) -> Iterator[None]:
+def hold_folder(folder: str | Path, kind: str = "run folder", option: str = "--run-dir") -> Iterator[None]:
     """Hold `folder` (created if missing) for the duration of the block; FolderInUse if another process holds it."""
     Path(folder).mkdir(parents=True, exist_ok=True)
-    fd = _try_lock(Path(folder))
+    fd = _try_lock(Path(folder), kind, option)
     try:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)

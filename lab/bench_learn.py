@@ -193,13 +193,18 @@ def _up_config(cfg: BenchLearnConfig, folder: Path) -> Path:
     return path
 
 
-def measure(cfg: BenchLearnConfig, system: str, task: str, seed: int, log=None) -> Run:
-    """Train `system` on `task` with `seed` until every threshold is passed (or max_frames)."""
+def measure(cfg: BenchLearnConfig, system: str, task: str, seed: int, log=None, work_dir: Path | None = None) -> Run:
+    """Train `system` on `task` with `seed` until every threshold is passed (or max_frames), in a
+    temporary folder (under `work_dir`, default the system's)."""
+    from common.lifecycle import stop_with_parent
+
     subtask, thresholds = parse_task(task)
     run = Run(system, subtask, seed, thresholds)
+    if work_dir is not None:
+        Path(work_dir).mkdir(parents=True, exist_ok=True)
     # A `tscl up` killed below (a timeout, an error) has its services checkpoint as they stop, maybe
     # while the folder is removed: what is left then is not worth failing the measurement for.
-    with tempfile.TemporaryDirectory(prefix="tscl-bench-learn-", ignore_cleanup_errors=True) as tmp:
+    with tempfile.TemporaryDirectory(prefix="tscl-bench-learn-", dir=work_dir, ignore_cleanup_errors=True) as tmp:
         folder = Path(tmp)
         snaps = folder / "snapshots"
         snaps.mkdir()
@@ -214,9 +219,10 @@ def measure(cfg: BenchLearnConfig, system: str, task: str, seed: int, log=None) 
                    str(seed), str(cfg.max_frames), str(cfg.eval_every), str(cfg.torch_ac_procs)]
         out = open(folder / "train.log", "w")
         t0 = time.time()
-        train = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
+        # Both stop if this process is killed: a training left behind would take the CPU of the next measurement.
+        train = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, preexec_fn=stop_with_parent)
         evaluator = subprocess.Popen([sys.executable, "-c", "import lab.bench_learn as b; b._snapshot_evaluator()",
-                                      str(snaps), subtask, str(cfg.episodes), config])
+                                      str(snaps), subtask, str(cfg.episodes), config], preexec_fn=stop_with_parent)
         rusage = None
         try:
             while True:
@@ -284,7 +290,8 @@ def summarise(records: list[dict], group: str = "system", order: list[str] | Non
     keys = sorted({(r["subtask"], t) for r in records for t in r["reached"]}, key=lambda k: (k[0], float(k[1])))
     for subtask, t in keys:
         for name in order or dict.fromkeys(r[group] for r in records):
-            mine = [r for r in records if r[group] == name and r["subtask"] == subtask and t in r["reached"]]
+            mine = sorted((r for r in records if r[group] == name and r["subtask"] == subtask and t in r["reached"]),
+                          key=lambda r: r["seed"])
             if not mine:
                 continue
             hits = [r["reached"][t] for r in mine]
@@ -293,7 +300,7 @@ def summarise(records: list[dict], group: str = "system", order: list[str] | Non
                 "reached": sum(h is not None for h in hits),
                 "frames": _median([h[0] if h else None for h in hits]),
                 "seconds": _median([h[1] if h else None for h in hits]),
-                "per_seed": [h[0] if h else None for h in hits],
+                "per_seed": [h[0] if h else None for h in hits],  # in seed order
                 "last_success": statistics.median(r["evals"][-1][2] if r["evals"] else 0.0 for r in mine),
                 "fps": statistics.median(r["fps"] for r in mine),
                 "cpu_per_kframe": statistics.median(r["cpu_per_kframe"] for r in mine),

@@ -47,31 +47,69 @@ class Setting:
         return hashlib.sha256(json.dumps(self.tables, sort_keys=True).encode()).hexdigest()[:12]
 
 
+def measure_sha(bench: BenchLearnConfig, task: str) -> str:
+    """How a run of `task` is measured, hashed: a run under other [sweep] options is another run."""
+    subtask, thresholds = parse_task(task)
+    how = {"task": f"{subtask}:{','.join(f'{t:g}' for t in thresholds)}", "eval_every": bench.eval_every,
+           "episodes": bench.episodes, "max_frames": bench.max_frames}
+    return hashlib.sha256(json.dumps(how, sort_keys=True).encode()).hexdigest()[:12]
+
+
 def load_sweep(path: str | Path) -> tuple[BenchLearnConfig, list[Setting], dict]:
-    """(measurement, settings in file order, the changes of each setting from the base) from a sweep file."""
+    """(measurement, settings in file order, the changes of each setting from the base) from a sweep
+    file; ValueError naming what is wrong, a setting that `tscl up` would refuse included."""
+    from common.config import build
+
     try:
         data = tomllib.loads(Path(path).read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise ValueError(f"sweep file {path}: {exc}") from None
+
+    def table(parent: dict, key: str, where: str, example: str) -> dict:
+        value = parent.get(key, {})
+        if not isinstance(value, dict):
+            raise ValueError(f"sweep file {path}: {where} must be a table, e.g. {example}; got {value!r}")
+        return value
+
     known = {f.name for f in fields(BenchLearnConfig)} - {"systems", "config"}
-    options = data.get("sweep", {})
+    options = table(data, "sweep", "sweep", "[sweep] seeds = 2")
     unknown = set(options) - known
     if unknown:
         raise ValueError(f"[sweep] {', '.join(sorted(unknown))}: not known; known: {', '.join(sorted(known))}")
-    bench = BenchLearnConfig(**{**options, "systems": ("up",)})
-    base = data.get("base", {})
+    bench = build(BenchLearnConfig, {**options, "systems": ["up"]}, "sweep")
+    base = table(data, "base", "base", "[base.a2c] lr = 1e-3")
+    for t in base:
+        table(base, t, f"base.{t}", "[base.a2c] lr = 1e-3")
     settings, changes = [], {}
-    for name, tables in data.get("settings", {}).items():
-        merged = {t: dict(base.get(t, {})) for t in base}
-        for t, values in tables.items():
-            if not isinstance(values, dict):
-                raise ValueError(f"settings.{name}.{t} must be a table of config values")
-            merged.setdefault(t, {}).update(values)
+    for name in table(data, "settings", "settings", "[settings.adam.a2c] optimizer = 'adam'"):
+        tables = table(data["settings"], name, f"settings.{name}", f"[settings.{name}.a2c] lr = 2e-3")
+        merged = {t: dict(base[t]) for t in base}
+        for t in tables:
+            merged.setdefault(t, {}).update(table(tables, t, f"settings.{name}.{t}", f"[settings.{name}.a2c] lr = 2e-3"))
         settings.append(Setting(name, merged))
         changes[name] = tables
     if not settings:
         raise ValueError(f"sweep file {path} has no [settings.NAME] table")
+    for s in settings:
+        _check_setting(s)
     return bench, settings, changes
+
+
+def _check_setting(s: Setting) -> None:
+    """Build the services' configs from the setting's tables, as `tscl up` will: a misspelt key
+    fails here, not at the setting's first run, hours into the sweep."""
+    import tempfile
+
+    from cli import check_config
+    from common.config import dump_toml
+
+    with tempfile.TemporaryDirectory() as tmp:
+        config = Path(tmp) / "setting.toml"
+        config.write_text(dump_toml(s.tables))
+        try:
+            check_config(config)
+        except ValueError as exc:
+            raise ValueError(f"settings.{s.name}: {str(exc).replace(f'config file {str(config)!r}: ', '')}") from None
 
 
 def done_runs(out: Path) -> list[dict]:
@@ -84,26 +122,43 @@ def done_runs(out: Path) -> list[dict]:
     return [json.loads(line) for line in whole_lines(path.read_bytes()) if line.strip()]
 
 
+def current_runs(records: list[dict], bench: BenchLearnConfig, settings: list[Setting]) -> list[dict]:
+    """The records of the file's settings as they are now, measured as the file says now."""
+    now = {(s.name, s.sha) for s in settings}
+    measures = {measure_sha(bench, task) for task in bench.tasks}
+    return [r for r in records if (r["setting"], r["sha"]) in now and r.get("measure") in measures]
+
+
 RUN_OVERHEAD_S = 60.0
 """What a run takes beyond its recorded seconds (to its last snapshot): start-up, the last evaluation."""
 
 
-def expected_seconds(records: list[dict], subtask: str) -> float | None:
-    """What a run on `subtask` may take: the longest one so far (a run stops early once every
-    threshold is passed, so the longest is the one that went to the budget) and the overhead;
-    None before any."""
-    seconds = [r["seconds"] for r in records if r["subtask"] == subtask]
+def expected_seconds(records: list[dict], measure: str) -> float | None:
+    """What a run measured as `measure` (measure_sha) may take: the longest one so far (a run stops
+    early once every threshold is passed, so the longest is the one that went to the budget) and
+    the overhead; None before any."""
+    seconds = [r["seconds"] for r in records if r.get("measure") == measure]
     return max(seconds) + RUN_OVERHEAD_S if seconds else None
+
+
+WORK_NAME = "tmp"
+"""The runs' temporary folders under --out: what a killed sweep left there is removed at the next start."""
+FAILED_NAME = "failed"
 
 
 def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds: tuple[int, ...] = (),
         within: float | None = None, log=print, clock=time.monotonic) -> int:
     """Run every (setting, task, seed) not already in out/runs.jsonl, seed-major; returns how many
-    are left (0: the sweep is complete), each line of progress through `log`.
+    are left or failed (0: the sweep is complete), each line of progress through `log`.
 
     `only` and `seeds` narrow it to some settings and seeds (default: all, seeds 0..[sweep] seeds - 1);
-    with `within` (hours), the runs that would end past it are left for the next command."""
+    with `within` (hours), the runs that would end past it are left for the next command. A run
+    that fails is logged (its log kept in out/failed/), not recorded, and the sweep goes on; one
+    sweep command at a time holds `out` (FolderInUse for a second)."""
+    import shutil
+
     from common.config import dump_toml
+    from common.folder_lock import hold_folder
     from common.runlog import cut_torn_tail
 
     if within is not None and not within > 0:
@@ -113,33 +168,49 @@ def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds:
     unknown = set(only) - {s.name for s in settings}
     if unknown:
         raise ValueError(f"--only: {', '.join(sorted(unknown))} not in the sweep (its settings: {', '.join(s.name for s in settings)})")
-    out = Path(out)
-    (out / "configs").mkdir(parents=True, exist_ok=True)
-    if (out / RUNS_NAME).exists():
-        cut_torn_tail(out / RUNS_NAME)  # the next run's line must not join a torn one
-    have = {(r["setting"], r["subtask"], r["seed"], r["sha"]) for r in done_runs(out)}
     if any(s < 0 for s in seeds):
         raise ValueError(f"--seed must be >= 0, got {min(seeds)}")
-    todo = [(seed, task, s) for seed in seeds or range(bench.seeds) for task in bench.tasks for s in settings
-            if not (only and s.name not in only) and (s.name, parse_task(task)[0], seed, s.sha) not in have]
-    for i, (seed, task, s) in enumerate(todo):
-        expected = expected_seconds(done_runs(out), parse_task(task)[0])
-        if deadline is not None and expected is not None and clock() + expected > deadline:
-            log(f"not starting {s.name} {task} seed {seed}: a run may take {expected / 60:.0f} min, past the time box; "
-                f"{len(todo) - i} run{'s' if len(todo) - i > 1 else ''} left, run the same command again to go on")
-            return len(todo) - i
-        log(f"run {i + 1} of {len(todo)}: {s.name} {task} seed {seed}"
-            + ("" if expected is None else f", about {expected / 60:.0f} min"))
-        config = out / "configs" / f"{s.name}.toml"
-        config.write_text(dump_toml(s.tables))
-        r = measure(replace(bench, config=str(config)), "up", task, seed)
-        row = {"setting": s.name, "sha": s.sha, "changes": changes[s.name], "commit": _commit(), **record(r)}
-        with open(out / RUNS_NAME, "a") as f:
-            f.write(json.dumps(row) + "\n")
-        log(f"{s.name} {row['subtask']} seed {seed}: {reached_text(row['reached'])}; {row['fps']:,.0f} frames/s")
-        write_results(out, [x.name for x in settings])
-    write_results(out, [x.name for x in settings])
-    return 0
+    out = Path(out)
+    with hold_folder(out, "sweep folder", "--out"):
+        shutil.rmtree(out / WORK_NAME, ignore_errors=True)  # left by a killed sweep; none runs now
+        (out / "configs").mkdir(parents=True, exist_ok=True)
+        if (out / RUNS_NAME).exists():
+            cut_torn_tail(out / RUNS_NAME)  # the next run's line must not join a torn one
+        have = {(r["setting"], r["sha"], r.get("measure"), r["seed"]) for r in done_runs(out)}
+        todo = [(seed, task, s) for seed in dict.fromkeys(seeds or range(bench.seeds)) for task in bench.tasks
+                for s in settings if not (only and s.name not in only)
+                and (s.name, s.sha, measure_sha(bench, task), seed) not in have]
+        failed = 0
+        for i, (seed, task, s) in enumerate(todo):
+            measure_key = measure_sha(bench, task)
+            expected = expected_seconds(done_runs(out), measure_key)
+            left = len(todo) - i
+            if deadline is not None and expected is not None and clock() + expected > deadline:
+                log(f"not starting {s.name} {task} seed {seed}: a run may take {expected / 60:.0f} min, past the time box; "
+                    f"{left} run{'s' if left > 1 else ''} left, run the same command again to go on")
+                return left + failed
+            log(f"run {i + 1} of {len(todo)}: {s.name} {task} seed {seed}"
+                + ("" if expected is None else f", about {expected / 60:.0f} min"))
+            config = out / "configs" / f"{s.name}.toml"
+            config.write_text(dump_toml(s.tables))
+            try:
+                r = measure(replace(bench, config=str(config)), "up", task, seed, work_dir=out / WORK_NAME)
+            except RuntimeError as exc:
+                failed += 1
+                kept = out / FAILED_NAME / f"{s.name}-{parse_task(task)[0]}-s{seed}.log"
+                kept.parent.mkdir(exist_ok=True)
+                kept.write_text(str(exc) + "\n")
+                log(f"{s.name} {task} seed {seed} failed, not recorded (run again next time): "
+                    f"{str(exc).splitlines()[0]}; the end of its log in {kept}")
+                continue
+            row = {"setting": s.name, "sha": s.sha, "measure": measure_key, "changes": changes[s.name],
+                   "commit": _commit(), **record(r)}
+            with open(out / RUNS_NAME, "a") as f:
+                f.write(json.dumps(row) + "\n")
+            log(f"{s.name} {row['subtask']} seed {seed}: {reached_text(row['reached'])}; {row['fps']:,.0f} frames/s")
+            write_results(out, bench, settings)
+        write_results(out, bench, settings)
+        return failed
 
 
 def _commit() -> str | None:
@@ -149,7 +220,7 @@ def _commit() -> str | None:
     try:
         return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                               cwd=Path(__file__).parent, timeout=10).stdout.strip() or None
-    except OSError:
+    except (OSError, subprocess.SubprocessError):
         return None
 
 
@@ -163,10 +234,13 @@ def _changes_text(changes: dict) -> str:
     return "; ".join(f"{t}.{k} = {v}" for t, values in changes.items() for k, v in values.items()) or "(base)"
 
 
-def write_results(out: Path, order: list[str]) -> None:
-    """table.md and sweep.png from runs.jsonl."""
-    records = done_runs(out)
-    rows = summary(records, order)
+def write_results(out: Path, bench: BenchLearnConfig, settings: list[Setting]) -> None:
+    """table.md and sweep.png from the runs of runs.jsonl that the file's settings and options
+    make now (older records stay in runs.jsonl); each file replaced whole."""
+    from common.checkpoint import write_atomic
+
+    order = [s.name for s in settings]
+    rows = summary(current_runs(done_runs(out), bench, settings), order)
     lines = ["| setting | change from the base | subtask | success | reached | frames (median) | seconds (median) | "
              "frames per seed | success at the end | frames/s | CPU-s / 1K frames |", "|" + " --- |" * 11]
     for r in rows:
@@ -174,18 +248,25 @@ def write_results(out: Path, order: list[str]) -> None:
         lines.append(f"| {r['setting']} | {_changes_text(r['changes'])} | {r['subtask']} | {r['threshold']:.0%} | "
                      f"{r['reached']}/{r['seeds']} | {_fmt(r['frames'], '{:,.0f}')} | {_fmt(r['seconds'], '{:.0f}')} | "
                      f"{per_seed} | {r['last_success']:.0%} | {r['fps']:,.0f} | {r['cpu_per_kframe']:.2f} |")
-    (out / "table.md").write_text("\n".join(lines) + "\n\nA run that did not reach a threshold by its frame budget "
-                                  "counts as slower than any that did (shown as -). Success at the end: the last "
-                                  "evaluation's (at the budget, or where the run stopped once every threshold was "
-                                  "passed). frames/s: frames over seconds from the start of `tscl up`, start-up included.\n")
-    _plot(out, rows, order)
+    text = ("\n".join(lines) + f"\n\nEach run up to {bench.max_frames:,} frames, evaluated every {bench.eval_every:,} "
+            f"on {bench.episodes} held-out episodes; frames per seed in seed order. A run that did not reach a "
+            "threshold by its frame budget counts as slower than any that did (shown as -). Success at the end: the "
+            "last evaluation's (at the budget, or where the run stopped once every threshold was passed). frames/s: "
+            "frames over seconds from the start of `tscl up`, start-up included.\n")
+    write_atomic(out / "table.md", text.encode(), sync=False)
+    png = _plot(rows, order, bench.max_frames)
+    if png is not None:
+        write_atomic(out / "sweep.png", png, sync=False)
 
 
 def _fmt(x, pattern: str) -> str:
     return "not reached" if x is None else pattern.format(x)
 
 
-def _plot(out: Path, rows: list[dict], order: list[str]) -> None:
+def _plot(rows: list[dict], order: list[str], budget: int) -> bytes | None:
+    """The figure as PNG bytes (None without rows): per setting, each seed's frames to each threshold."""
+    import io
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -193,28 +274,29 @@ def _plot(out: Path, rows: list[dict], order: list[str]) -> None:
 
     panels = sorted({(r["subtask"], r["threshold"]) for r in rows})
     if not panels:
-        return
+        return None
     names = [n for n in order if any(r["setting"] == n for r in rows)]
     from lab.plots import _frames_axis
 
     fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 0.35 * len(names) + 1.5), squeeze=False, sharey=True)
-    budget = max((f for r in rows for f in r["per_seed"] if f is not None), default=1)
     axes[0][0].invert_yaxis()  # the first setting on top (once: the y axis is shared)
     for ax, (subtask, t) in zip(axes[0], panels):
         for y, name in enumerate(names):
             r = next((r for r in rows if r["setting"] == name and r["subtask"] == subtask and r["threshold"] == t), None)
             if r is None:
                 continue
-            xs = [f if f is not None else budget * 1.05 for f in r["per_seed"]]
+            xs = [f if f is not None else budget for f in r["per_seed"]]
             ax.scatter(xs, [y] * len(xs), s=14, color=["C0" if f is not None else "C3" for f in r["per_seed"]])
             if r["frames"] is not None:
                 ax.plot([r["frames"]] * 2, [y - 0.3, y + 0.3], color="k", lw=1.5)
         ax.set_title(f"{subtask}: frames to {t:.0%} held-out success", fontsize=9)
-        ax.set_xlabel("learner frames (bar: median; red: not reached)", fontsize=8)
+        ax.set_xlabel("learner frames (bar: median; red, at the budget: not reached)", fontsize=8)
         ax.set_yticks(range(len(names)), names, fontsize=8)
         _frames_axis(ax, int(budget * 1.1))
         ax.grid(axis="x", alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out / "sweep.png", dpi=110)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
+    return buf.getvalue()
 

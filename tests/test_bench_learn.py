@@ -88,10 +88,11 @@ def test_sweep_resumes_and_measures_a_changed_setting_again(tmp_path):
 def test_a_sweep_leaves_a_run_that_would_not_fit_its_time_box(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text("[sweep]\ntasks = ['M1S1:1.0']\nseeds = 1\n[settings.small]\n[settings.adam.a2c]\noptimizer = 'adam'\n")
-    _, settings, _ = sweep.load_sweep(path)
+    bench, settings, _ = sweep.load_sweep(path)
     out = tmp_path / "out"
     out.mkdir()
-    done = json.dumps({"setting": "small", "sha": settings[0].sha, "subtask": "M1S1", "seed": 0, "seconds": 600.0})
+    done = json.dumps({"setting": "small", "sha": settings[0].sha, "measure": sweep.measure_sha(bench, "M1S1:1.0"),
+                       "subtask": "M1S1", "seed": 0, "seconds": 600.0})
     (out / "runs.jsonl").write_text(done + "\n" + '{"setting": "ad')  # and a line torn by a kill
     lines = []
     assert sweep.run(path, out, within=0.1, log=lines.append) == 1  # 6 minutes, and a run may take 11
@@ -104,13 +105,97 @@ def test_a_sweep_leaves_a_run_that_would_not_fit_its_time_box(tmp_path):
 
 @pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[1] / "lab" / "sweeps").glob("*.toml")),
                          ids=lambda p: p.name)
-def test_every_sweep_file_holds_valid_settings(path, tmp_path):
-    # A misspelt key in a sweep file would otherwise surface hours into the sweep, at its run.
-    from cli import _configs
-    from common.config import dump_toml
-
+def test_every_sweep_file_holds_valid_settings(path):
+    # load_sweep builds every setting into the services' configs, as tscl up will.
     _, settings, _ = sweep.load_sweep(path)
-    for s in settings:
-        config = tmp_path / f"{s.name}.toml"
-        config.write_text(dump_toml(s.tables))
-        _configs(config, zenoh={}, up={}, learner={}, worker={}, eval={})
+    assert settings
+
+
+@pytest.mark.parametrize("text, message", [
+    ("[sweep]\nseeds = 2.5\n[settings.a]\n", "sweep.seeds must be an integer; got 2.5"),
+    ("[sweep]\ntasks = 'M1S1:0.5'\n[settings.a]\n", "sweep.tasks must be a list"),
+    ("[sweep]\nmax_frames = 8e5\n[settings.a]\n", "sweep.max_frames must be an integer"),
+    ("sweep = 3\n[settings.a]\n", "sweep must be a table"),
+    ("[base]\nlr = 1e-3\n[settings.a]\n", "base.lr must be a table, e.g. [base.a2c] lr = 1e-3"),
+    ("[settings]\na = 3\n", "settings.a must be a table"),
+    ("[settings.a.a2cc]\nlr = 1e-3\n", "settings.a: 'a2cc' is not a known table; the tables are up, learner,"),
+    ("[base.a2c]\nlrr = 1e-3\n[settings.a]\n", "settings.a: learner.a2c.lrr is not a known setting"),
+    ("[settings.a.up]\nworkers = 0\n", "settings.a: up.workers must be in [1, 256], got 0"),
+])
+def test_a_bad_sweep_file_is_one_error_naming_what_is_wrong(tmp_path, text, message):
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    with pytest.raises(ValueError) as caught:
+        sweep.load_sweep(path)
+    assert message in str(caught.value)
+
+
+def fake_measure(results: dict):
+    """A stand-in for bench learn's measure: the frames each setting 'reaches' its thresholds at
+    (by its config's lr), or RuntimeError; the calls in `results['calls']`."""
+    from common.config import load_toml
+    from lab.bench_learn import Run
+
+    def measure(cfg, system, task, seed, log=None, work_dir=None):
+        subtask, thresholds = parse_task(task)
+        lr = load_toml(cfg.config).get("a2c", {}).get("lr", 1e-3)
+        results.setdefault("calls", []).append((lr, task, seed, cfg.max_frames))
+        if lr in results.get("fail", ()):
+            raise RuntimeError(f"bench learn up {task} seed {seed}: training exited with 1, evaluation with 0:\nTraceback ...")
+        frames = int(lr * 1e8)
+        return Run(system, subtask, seed, thresholds, reached={f"{t:g}": (frames, 1.0) for t in thresholds},
+                   evals=[(frames, 1.0, 1.0)], frames=frames, seconds=1.0, cpu_s=1.0)
+
+    return measure
+
+
+SWEEP = "[sweep]\ntasks = ['M1S1:0.5']\nseeds = 2\nmax_frames = 1000\n[settings.a.a2c]\nlr = 1e-3\n[settings.b.a2c]\nlr = 2e-3\n"
+
+
+def test_a_sweep_run_again_under_other_options_measures_again_and_tables_only_the_new(tmp_path, monkeypatch):
+    results = {}
+    monkeypatch.setattr(sweep, "measure", fake_measure(results))
+    path, out = tmp_path / "s.toml", tmp_path / "out"
+    path.write_text(SWEEP)
+    assert sweep.run(path, out, seeds=(1, 1, 0)) == 0  # a seed given twice runs once
+    assert [(c[0], c[2]) for c in results["calls"]] == [(1e-3, 1), (2e-3, 1), (1e-3, 0), (2e-3, 0)]
+    assert "| a | a2c.lr = 0.001 | M1S1 | 50% | 2/2 | 100,000 |" in (out / "table.md").read_text()
+    # Another budget, another threshold, another lr for b: every run is measured again ...
+    path.write_text(SWEEP.replace("max_frames = 1000", "max_frames = 2000").replace("'M1S1:0.5'", "'M1S1:0.5,0.9'")
+                    .replace("lr = 2e-3", "lr = 3e-3"))
+    results["calls"] = []
+    assert sweep.run(path, out, seeds=(0,)) == 0
+    assert results["calls"] == [(1e-3, "M1S1:0.5,0.9", 0, 2000), (3e-3, "M1S1:0.5,0.9", 0, 2000)]
+    # ... and the table holds only the runs the file makes now: seed 0 alone, b's new lr.
+    table = (out / "table.md").read_text()
+    assert "| b | a2c.lr = 0.003 | M1S1 | 50% | 1/1 | 300,000 |" in table and "0.002" not in table
+    assert "| a | a2c.lr = 0.001 | M1S1 | 90% | 1/1 |" in table and "Each run up to 2,000 frames" in table
+    assert len(sweep.done_runs(out)) == 6  # the older runs stay in runs.jsonl
+
+
+def test_a_failed_run_is_kept_and_the_sweep_goes_on(tmp_path, monkeypatch):
+    results = {"fail": (1e-3,)}
+    monkeypatch.setattr(sweep, "measure", fake_measure(results))
+    path, out = tmp_path / "s.toml", tmp_path / "out"
+    path.write_text(SWEEP)
+    lines = []
+    assert sweep.run(path, out, seeds=(0,), log=lines.append) == 1  # one failed
+    assert [r["setting"] for r in sweep.done_runs(out)] == ["b"]
+    assert lines[1].startswith("a M1S1:0.5 seed 0 failed, not recorded (run again next time): bench learn up")
+    assert "Traceback" in (out / "failed" / "a-M1S1-s0.log").read_text()
+    results["fail"] = ()
+    assert sweep.run(path, out, seeds=(0,)) == 0 and [r["setting"] for r in sweep.done_runs(out)] == ["b", "a"]
+
+
+def test_one_sweep_command_at_a_time_per_folder(tmp_path, monkeypatch):
+    from common.folder_lock import FolderInUse, hold_folder
+
+    monkeypatch.setattr(sweep, "measure", fake_measure({}))
+    path, out = tmp_path / "s.toml", tmp_path / "out"
+    path.write_text(SWEEP)
+    (out / sweep.WORK_NAME / "tscl-bench-learn-left").mkdir(parents=True)  # a killed sweep's
+    with hold_folder(out, "sweep folder", "--out"):
+        with pytest.raises(FolderInUse, match="sweep folder .* is in use by another process .*give another --out"):
+            sweep.run(path, out)
+    assert (out / sweep.WORK_NAME).exists() and not sweep.done_runs(out)
+    assert sweep.run(path, out) == 0 and not (out / sweep.WORK_NAME).exists()
