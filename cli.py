@@ -29,17 +29,16 @@ app.add_typer(bench_app, name="bench")
 # ---------------------------------------------------------------------------------------
 
 EnvSubtaskOpt = Annotated[str, typer.Option("--subtask", help="Subtask id of the grid, M1S1..M3S3.")]
-EnvSeedOpt = Annotated[int, typer.Option("--seed", help="Reset seed of the episode.")]
+EnvSeedOpt = Annotated[int, typer.Option("--seed", min=0, help="Reset seed of the episode.")]
 GridOpt = Annotated[Optional[Path], typer.Option("--grid", help="Subtask grid TOML file (default: the built-in grid).")]
 
 
 def _household(subtask: str, grid_file: Optional[Path], **kwargs):
     """The env for `subtask`; a bad id or grid file raises ValueError naming what is allowed."""
     from common.household import HouseholdEnv
-    from common.subtasks import DEFAULT_GRID, load_grid
+    from common.subtasks import grid_or_default
 
-    grid = load_grid(grid_file) if grid_file else DEFAULT_GRID
-    return HouseholdEnv(subtask=subtask, grid=grid, **kwargs)
+    return HouseholdEnv(subtask=subtask, grid=grid_or_default(grid_file), **kwargs)
 
 
 @env_app.command("demo")
@@ -112,7 +111,7 @@ def env_render(
 def bench_env(
     steps: Annotated[int, typer.Option(help="Steps per run and env.")] = 20_000,
     runs: Annotated[int, typer.Option(help="Runs per env; the median is reported.")] = 5,
-    seed: Annotated[int, typer.Option(help="Seed of resets and random actions.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of resets and random actions.")] = 0,
 ) -> None:
     """Steps/s (random actions, resets included) per spatial level vs MiniGrid-MultiRoom-N4-S5-v1."""
     with _CliError():
@@ -402,7 +401,7 @@ class _CliError:
         return self
 
     def __exit__(self, kind, exc, tb):
-        if exc is not None and isinstance(exc, (ValueError, FileNotFoundError, ConnectionError)):
+        if exc is not None and isinstance(exc, (ValueError, OSError)):  # OSError: no such file, a folder for a file, ...
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2)
         return False
@@ -448,10 +447,27 @@ def _configs(config: Optional[Path], *, zenoh: dict, curriculum: Optional[dict] 
     return out
 
 
+def _check_curriculum_options(cur: dict, name: Optional[str]) -> None:
+    """Options for a curriculum that will not run would be silently unused: refuse them. `name` is
+    the curriculum that runs (None: no teacher)."""
+    given = [f"--{k.replace('_', '-')}" for k, v in cur.items() if k not in ("name", "seed") and v is not None]
+    if given and name is None:
+        raise ValueError(f"{', '.join(given)} {'needs' if len(given) == 1 else 'need'} a teacher: give --curriculum "
+                         "(or a [curriculum] table)")
+    manual = [g for g in given if g in ("--trajectory", "--pacing", "--ordering")]
+    if manual and name != "manual":
+        raise ValueError(f"{', '.join(manual)} {'sets' if len(manual) == 1 else 'set'} the manual curriculum's schedule; the curriculum is {name} "
+                         "(give --curriculum manual)")
+
+
 def check_config(config: Optional[Path]) -> None:
     """Build every service's config from the file, as the runs a tool starts will: a bad value
     fails at once, not when a run that uses it starts."""
+    from common.config import load_toml
+    from services.up import check_tables
+
     _configs(config, zenoh={}, up={}, learner={}, worker={}, teacher={}, eval={})
+    check_tables(load_toml(config))
 
 
 def _toml_tables(config: Optional[Path]) -> set[str]:
@@ -488,6 +504,8 @@ def up(
     config: ConfigOpt = None,
 ):
     """Run the whole system on this machine: embedded router, learner, workers, and a teacher with --curriculum."""
+    from services import up as up_service
+
     with _CliError():
         cur = dict(name=curriculum, trajectory=trajectory, pacing=pacing, ordering=ordering, teacher_frames=teacher_frames)
         with_teacher = curriculum is not None or "curriculum" in _toml_tables(config)
@@ -498,11 +516,13 @@ def up(
                     eval_every=eval_every, eval_episodes=eval_episodes),
             learner=dict(device=device), worker={},
         )
+        _check_curriculum_options(cur, cfgs["teacher"].curriculum.name if with_teacher else None)
+        from common.config import load_toml
         from common.subtasks import DEFAULT_GRID
 
+        up_service.check_tables(load_toml(config))
         DEFAULT_GRID.get(cfgs["up"].subtask)
     from common.lifecycle import setup_process
-    from services import up as up_service
 
     stop = setup_process("up", threads=1)
     with _CliError():
@@ -596,6 +616,7 @@ def teacher(
                    teacher_frames=teacher_frames, seed=seed)
         cfg = _configs(config, zenoh=_zenoh_client(connect, zenoh_config), curriculum=cur,
                        teacher=dict(run=run, run_dir=_str(run_dir), resume=resume))["teacher"]
+        _check_curriculum_options(cur, cfg.curriculum.name)
     from services import teacher as teacher_service
 
     with _CliError():
@@ -649,6 +670,8 @@ def evaluate(
             raise ValueError(f"--policy must be greedy, sample or both, got {policy!r}")
         if not checkpoint.is_file():
             raise FileNotFoundError(f"checkpoint {str(checkpoint)!r} does not exist")
+        if out is not None and out.is_dir():  # found now, not after every episode has run
+            raise ValueError(f"--out {str(out)!r} is a folder; give the path of a JSON file")
         model_cfg = _configs(config, zenoh={}, worker={})["worker"].model
         from common.model import resolve_device
 
@@ -701,7 +724,7 @@ def experiment(
     out: Annotated[Path, typer.Option("--out", help="Folder of the suites; runs go to OUT/SUITE/CONDITION-sSEED/.")] = Path("experiments"),
     scale: Annotated[float, typer.Option("--scale", help="Multiplies every frame count (budget 5M, pacing, teacher frames).")] = 1.0,
     seeds: Annotated[int, typer.Option("--seeds", help="Seeds per condition (of each SUITE given without =SEEDS).")] = 3,
-    first_seed: Annotated[int, typer.Option("--first-seed", help="First seed (add seeds to a finished suite).")] = 0,
+    first_seed: Annotated[int, typer.Option("--first-seed", min=0, help="First seed (add seeds to a finished suite).")] = 0,
     jobs: Annotated[int, typer.Option("--jobs", help="Runs side by side, each a tscl up with its own router port.")] = 1,
     only: Annotated[Optional[list[str]], typer.Option("--only", help="Run only this condition (repeatable), e.g. baseline, B.")] = None,
     workers: Annotated[Optional[int], typer.Option("--workers", help="Worker processes per run.")] = None,

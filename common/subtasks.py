@@ -89,7 +89,14 @@ def load_grid(path: str | Path) -> SubtaskGrid:
             data = tomllib.load(f)
     except tomllib.TOMLDecodeError as e:
         raise GridError(f"{path}: not valid TOML: {e}") from None
+    except OSError as e:
+        raise GridError(f"grid file {path}: {e.strerror}") from None
     return parse_grid(data)
+
+
+def grid_or_default(path: str | Path | None) -> SubtaskGrid:
+    """The grid a `grid_file` setting names: the file's, or the default one for None."""
+    return DEFAULT_GRID if path is None else load_grid(path)
 
 
 def parse_grid(data: dict[str, Any]) -> SubtaskGrid:

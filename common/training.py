@@ -87,8 +87,14 @@ def save_snapshot(folder: Path, model: torch.nn.Module, version: int, frames: in
 
 
 def load_model(path: str | Path, model_cfg: ModelConfig) -> tuple[ACModel, int, int]:
-    """(model, version, frames) from a checkpoint, for evaluation; ValueError if it holds another model."""
-    state = checkpoint.load_torch(path)
+    """(model, version, frames) from a checkpoint, for evaluation; ValueError if it is not one, or
+    holds another model."""
+    try:
+        state = checkpoint.load_torch(path)
+        state["model"], int(state["version"]), int(state["frames"])
+    except Exception as exc:  # torch raises a different kind for each way a file is not a checkpoint
+        detail = " ".join(str(exc).split())[:200]
+        raise ValueError(f"{path} is not a checkpoint of tscl's learner ({type(exc).__name__}: {detail})") from None
     model = ACModel(model_cfg)
     try:
         model.load_state_dict(state["model"])

@@ -62,6 +62,11 @@ class TeacherConfig:
             raise ValueError(f"teacher.save_every_s must be > 0, got {self.save_every_s}")
         if self.max_message_bytes < 256:
             raise ValueError(f"teacher.max_message_bytes must be >= 256, got {self.max_message_bytes}")
+        from common.curricula import make_curriculum_from_grid
+        from common.subtasks import grid_or_default
+
+        # A trajectory or subtask the grid lacks fails here, not in the running teacher.
+        make_curriculum_from_grid(self.curriculum, grid_or_default(self.grid_file))
 
 
 class Teacher:
@@ -69,10 +74,10 @@ class Teacher:
 
     def __init__(self, cfg: TeacherConfig):
         from common.curricula import make_curriculum_from_grid
-        from common.subtasks import DEFAULT_GRID, load_grid
+        from common.subtasks import grid_or_default
 
         self.cfg = cfg
-        self.grid = load_grid(cfg.grid_file) if cfg.grid_file else DEFAULT_GRID
+        self.grid = grid_or_default(cfg.grid_file)
         self.curriculum = make_curriculum_from_grid(cfg.curriculum, self.grid)
         self.remaining: dict[str, int] = {}  # "worker/env" -> episodes left of its assignment
         self.worker_default: dict[str, int] = {}  # worker -> episodes of its all-slots assignment

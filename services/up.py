@@ -79,6 +79,32 @@ class UpConfig:
         return Path(self.run_dir or f"runs/{self.run}")
 
 
+# The settings `tscl up` gives its children itself (in _run), and where a user sets them instead: a
+# value for one of them in a config file would be silently replaced.
+SET_BY_UP = {
+    "learner": {"run": "[up] run", "run_dir": "[up] run_dir", "max_frames": "[up] frames", "mode": "[up] mode",
+                "seed": "[up] seed", "resume": "[up] resume", "zenoh": "[up] listen"},
+    "worker": {"run": "[up] run", "worker_id": "w0, w1, ... by tscl up", "envs": "[up] envs_per_worker",
+               "subtask": "[up] subtask", "seed": "[up] seed", "zenoh": "[up] listen"},
+    "teacher": {"run": "[up] run", "run_dir": "[up] run_dir", "resume": "[up] resume", "zenoh": "[up] listen"},
+    "curriculum": {"seed": "[up] seed"},
+    "eval": {"run": "[up] run", "run_dir": "[up] run_dir", "resume": "[up] resume", "eval_every": "[up] eval_every",
+             "episodes": "[up] eval_episodes", "max_frames": "[up] frames", "seed": "[up] seed",
+             "model": "the [model] table", "zenoh": "[up] listen"},
+}
+
+
+def check_tables(data: dict) -> None:
+    """ValueError for a config file's value that `tscl up` would replace (SET_BY_UP), naming where it goes."""
+    if "zenoh" in data:
+        raise ValueError("[zenoh] is not used by tscl up: its children connect to its own router on [up] listen; "
+                         "give a zenoh config to tscl router, learner, worker and teacher run apart")
+    for table, keys in SET_BY_UP.items():
+        for key in data.get(table, {}):
+            if key in keys:
+                raise ValueError(f"{table}.{key} is set by tscl up from {keys[key]}; set it there")
+
+
 def _child(target: str, cfg: Any, log_path: str) -> None:
     """Spawned child: stop when `tscl up` dies, send its output to its log file, then run the service's main()."""
     from common.lifecycle import stop_with_parent

@@ -63,16 +63,18 @@ class WorkerConfig:
                 raise ValueError(f"worker.{name} must be in [{lo}, {hi}], got {getattr(self, name)}")
         if not self.sync_wait_s > 0:
             raise ValueError(f"worker.sync_wait_s must be > 0, got {self.sync_wait_s}")
+        from common.subtasks import grid_or_default
+
+        grid_or_default(self.grid_file).get(self.subtask)  # a bad id fails here, naming the allowed ones
 
 
 def run(cfg: WorkerConfig, stop: threading.Event) -> int:
     """Collect and publish until stopped; returns the frames collected."""
     from common.policy import Policy
     from common.rollout import EnvSlots, collect
-    from common.subtasks import DEFAULT_GRID, load_grid
+    from common.subtasks import grid_or_default
 
-    grid = load_grid(cfg.grid_file) if cfg.grid_file else DEFAULT_GRID
-    grid.get(cfg.subtask)  # a bad id fails here, naming the allowed ones
+    grid = grid_or_default(cfg.grid_file)
     stream = zlib.crc32(cfg.worker_id.encode())  # distinct seed streams per worker, stable across restarts
     policy = Policy(cfg.model, seed=cfg.seed * 2**32 + stream)
     slots = EnvSlots(cfg.envs, cfg.subtask, seed=cfg.seed * 2**32 + stream)

@@ -52,6 +52,21 @@ def run(args, tmp_path=None, toml=None):
         (["evaluate", "/nonexistent/checkpoint.pt"], None, "checkpoint '/nonexistent/checkpoint.pt' does not exist"),
         (["evaluate", "x.pt", "--subtask", "Q"], None, "unknown subtask 'Q'"),
         (["monitor", "--run", "*"], None, "run '*' is not a valid name"),
+        # A value that would be silently unused, or fail only once a run is under way:
+        (["up"], "[a2cc]\nlr = 1e-3\n", "'a2cc' is not a known table; the tables are up, learner,"),
+        (["up"], "[a2c]\nlr = inf\n", "learner.a2c.lr must be a finite number; got inf"),
+        (["up"], "[learner]\nmode = 'async'\n", "learner.mode is set by tscl up from [up] mode; set it there"),
+        (["up"], "[worker]\nenvs = 4\n", "worker.envs is set by tscl up from [up] envs_per_worker"),
+        (["up"], "[zenoh]\nconnect = ['tcp/127.0.0.1:1']\n", "[zenoh] is not used by tscl up"),
+        (["up"], "[worker]\ngrid_file = '/missing.toml'\n", "grid file /missing.toml: No such file or directory"),
+        (["up", "--trajectory", "C"], None, "--trajectory needs a teacher: give --curriculum"),
+        (["up", "--curriculum", "online", "--pacing", "5", "--ordering", "anti"], None,
+         "--pacing, --ordering set the manual curriculum's schedule; the curriculum is online"),
+        (["up", "--curriculum", "manual", "--trajectory", "Z"], None, "curriculum.trajectory must be one of A, B, C, got 'Z'"),
+        (["teacher", "--trajectory", "C"], None, "the curriculum is target (give --curriculum manual)"),
+        (["experiment", "trajectory"], "[learner]\nseed = 3\n", "learner.seed is set by tscl up from [up] seed"),
+        (["bench", "learn"], "[a2c]\nlrr = 1\n", "learner.a2c.lrr is not a known setting"),
+        (["env", "demo", "--grid", "."], None, "grid file .: Is a directory"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path, args, toml, expected):
@@ -62,6 +77,17 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, args, toml, expected):
     assert len(lines) == 1 and lines[0].startswith("error: "), err
     assert expected in lines[0]
     assert "Traceback" not in result.output
+
+
+@pytest.mark.parametrize("content", [b"", b"junk", b"PK\x03\x04 not a zip"])
+def test_evaluating_a_file_that_is_no_checkpoint_is_one_line(tmp_path, content):
+    path = tmp_path / "x.pt"
+    path.write_bytes(content)
+    result = run(["evaluate", str(path)])
+    assert result.exit_code == 2 and "Traceback" not in result.output, result.output
+    assert f"error: {path} is not a checkpoint of tscl's learner" in result.output
+    result = run(["evaluate", str(path), "--out", str(tmp_path)])
+    assert result.exit_code == 2 and "is a folder; give the path of a JSON file" in result.output, result.output
 
 
 @pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="this machine has a CUDA device")
