@@ -9,6 +9,7 @@ from __future__ import annotations
 import collections
 import json
 import logging
+import re
 import threading
 import time
 from dataclasses import dataclass
@@ -44,13 +45,32 @@ class ZenohOptions:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"zenoh mode {self.mode!r} is not one of {', '.join(MODES)}")
-        for ep in (*self.connect, *self.listen):
-            if "/" not in ep or ep.split("/", 1)[0] not in ("tcp", "udp", "tls", "quic", "unixsock-stream", "ws"):
-                raise ValueError(f"endpoint {ep!r} is not of the form PROTOCOL/ADDRESS, e.g. {DEFAULT_ENDPOINT}")
+        for ep in self.connect:
+            _check_endpoint(ep, lowest_port=1)
+        for ep in self.listen:
+            _check_endpoint(ep, lowest_port=0)  # port 0: any free one
         if self.mode == "router" and not self.listen and self.config_file is None:
             raise ValueError("a router needs a --listen endpoint")
         if not self.connect_timeout_s > 0:
             raise ValueError(f"connect timeout must be > 0 seconds, got {self.connect_timeout_s}")
+        if self.config_file is not None:  # read now: a bad file is one line at start, not a session that fails
+            try:
+                zenoh.Config.from_file(self.config_file)
+            except (zenoh.ZError, OSError) as exc:
+                detail = re.sub(r"\s+at \S+\.rs:\d+\.?$", "", " ".join(str(exc).split()))  # not zenoh's source line
+                raise ValueError(f"zenoh.config_file {self.config_file}: {detail[:300]}") from None
+
+
+def _check_endpoint(ep: str, lowest_port: int) -> None:
+    """PROTOCOL/HOST:PORT (a port in range), or unixsock-stream/PATH; ValueError naming the endpoint."""
+    protocol, _, address = ep.partition("/")
+    if protocol not in ("tcp", "udp", "tls", "quic", "unixsock-stream", "ws") or not address:
+        raise ValueError(f"endpoint {ep!r} is not of the form PROTOCOL/ADDRESS, e.g. {DEFAULT_ENDPOINT}")
+    if protocol == "unixsock-stream":
+        return
+    host, _, port = address.split("?")[0].split("#")[0].rpartition(":")
+    if not host or not port.isdigit() or not lowest_port <= int(port) <= 65535:
+        raise ValueError(f"endpoint {ep!r} must end in HOST:PORT with a port in {lowest_port}..65535, e.g. {DEFAULT_ENDPOINT}")
 
 
 def make_config(opts: ZenohOptions) -> zenoh.Config:

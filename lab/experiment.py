@@ -48,6 +48,7 @@ import dataclasses
 import hashlib
 import json
 import logging
+import math
 import os
 import shutil
 import signal
@@ -181,8 +182,8 @@ def conditions(suite: str, scale: float = 1.0) -> list[Condition]:
 def plan(suite: str, *, scale: float = 1.0, seeds: int = 3, first_seed: int = 0,
          only: tuple[str, ...] = ()) -> list[RunSpec]:
     """Every run of a suite: each condition (or those in `only`) with seeds first_seed.., seed-major."""
-    if not scale > 0:
-        raise ValueError(f"--scale must be > 0, got {scale}")
+    if not (math.isfinite(scale) and scale > 0):
+        raise ValueError(f"--scale must be a finite number > 0, got {scale}")
     if seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {seeds}")
     conds = conditions(suite, scale)
@@ -242,6 +243,14 @@ class ExperimentConfig:
             raise ValueError(f"--final-episodes must be in [0, 10000], got {self.final_episodes}")
         if self.config is not None and not Path(self.config).is_file():
             raise FileNotFoundError(f"--config: no such file {self.config}")
+        if Path(self.out).exists() and not Path(self.out).is_dir():
+            raise ValueError(f"--out {self.out} is a file; give a folder")
+        from common.config import build
+        from services.up import UpConfig
+
+        # Checked as every run's tscl up will check them, before the first run starts.
+        build(UpConfig, {k: v for k, v in (("workers", self.workers), ("envs_per_worker", self.envs_per_worker),
+                                           ("mode", self.mode), ("eval_episodes", self.eval_episodes)) if v is not None}, "up")
         plan(self.suite, scale=self.scale, seeds=self.seeds, first_seed=self.first_seed, only=self.only)
 
     @property

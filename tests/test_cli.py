@@ -67,6 +67,12 @@ def run(args, tmp_path=None, toml=None):
         (["experiment", "trajectory"], "[learner]\nseed = 3\n", "learner.seed is set by tscl up from [up] seed"),
         (["bench", "learn"], "[a2c]\nlrr = 1\n", "learner.a2c.lrr is not a known setting"),
         (["env", "demo", "--grid", "."], None, "grid file .: Is a directory"),
+        (["worker", "--connect", "tcp/1.2.3.4:99999"], None, "endpoint 'tcp/1.2.3.4:99999' must end in HOST:PORT with a port in 1..65535"),
+        (["worker", "--connect", "tcp/"], None, "endpoint 'tcp/' is not of the form PROTOCOL/ADDRESS"),
+        (["worker", "--zenoh-config", "/missing.json5"], None, "zenoh.config_file /missing.json5: No such file or directory"),
+        (["experiment", "trajectory", "--mode", "fast"], None, "up.mode must be one of sync, pipelined, async; got 'fast'"),
+        (["experiment", "trajectory", "--workers", "0"], None, "up.workers must be in [1, 256], got 0"),
+        (["experiment", "trajectory", "--scale", "inf"], None, "--scale must be a finite number > 0, got inf"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path, args, toml, expected):
@@ -77,6 +83,14 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, args, toml, expected):
     assert len(lines) == 1 and lines[0].startswith("error: "), err
     assert expected in lines[0]
     assert "Traceback" not in result.output
+
+
+def test_a_zenoh_config_that_is_not_json5_is_one_line(tmp_path):
+    path = tmp_path / "z.json5"
+    path.write_text('{ mode: "client", bad')
+    result = run(["worker", "--zenoh-config", str(path)])
+    assert result.exit_code == 2 and result.output.count("\n") == 1, result.output
+    assert f"error: zenoh.config_file {path}: " in result.output and ".rs:" not in result.output
 
 
 @pytest.mark.parametrize("content", [b"", b"junk", b"PK\x03\x04 not a zip"])

@@ -223,7 +223,7 @@ def test_runs_differing_in_seed_frames_curriculum_or_options_are_not_the_same_ru
     (["trajectory=5", "teacher=0"], "got 'teacher=0'"),
     (["trajectory", "pacing", "--only", "B"], "B not in suite pacing"),  # every suite is checked before any runs
     (["pacing", "--jobs", "0"], "--jobs must be >= 1"),
-    (["pacing", "--scale", "0"], "--scale must be > 0"),
+    (["pacing", "--scale", "0"], "--scale must be a finite number > 0"),
     (["pacing", "--only", "X"], "X not in suite pacing"),
     (["pacing", "--within", "0"], "--within must be > 0 hours"),
 ])
