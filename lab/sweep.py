@@ -14,8 +14,10 @@ The sweep file is TOML:
     optimizer = "adam"
 
 Each (setting, task, seed) is one run, appended to `<out>/runs.jsonl` as soon as it ends with
-the setting's config and its hash; a run already there with the same hash is not run again,
-so the same command resumes a sweep, and a setting whose config changed is measured anew.
+the setting's config, its hash and a hash of how it was measured (the task and the [sweep]
+options); a run already there with both hashes is not run again, so the same command resumes
+a sweep, and a setting whose config or measurement changed is measured anew (the table shows
+the runs the file makes now; older ones stay in runs.jsonl).
 A run cut off mid-way is lost (it is measured again), so a sweep that spans sessions takes a
 time box (`within` hours): a run that the longest run of its task so far says would not end
 in it is left for the next command. `<out>/table.md` and `<out>/sweep.png` are rewritten after
@@ -193,11 +195,11 @@ def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds:
                 + ("" if expected is None else f", about {expected / 60:.0f} min"))
             config = out / "configs" / f"{s.name}.toml"
             config.write_text(dump_toml(s.tables))
+            kept = out / FAILED_NAME / f"{s.name}-{parse_task(task)[0]}-s{seed}.log"
             try:
                 r = measure(replace(bench, config=str(config)), "up", task, seed, work_dir=out / WORK_NAME)
             except RuntimeError as exc:
                 failed += 1
-                kept = out / FAILED_NAME / f"{s.name}-{parse_task(task)[0]}-s{seed}.log"
                 kept.parent.mkdir(exist_ok=True)
                 kept.write_text(str(exc) + "\n")
                 log(f"{s.name} {task} seed {seed} failed, not recorded (run again next time): "
@@ -207,6 +209,7 @@ def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds:
                    "commit": _commit(), **record(r)}
             with open(out / RUNS_NAME, "a") as f:
                 f.write(json.dumps(row) + "\n")
+            kept.unlink(missing_ok=True)  # an earlier failure of this run, now measured
             log(f"{s.name} {row['subtask']} seed {seed}: {reached_text(row['reached'])}; {row['fps']:,.0f} frames/s")
             write_results(out, bench, settings)
         write_results(out, bench, settings)

@@ -185,6 +185,7 @@ def test_a_failed_run_is_kept_and_the_sweep_goes_on(tmp_path, monkeypatch):
     assert "Traceback" in (out / "failed" / "a-M1S1-s0.log").read_text()
     results["fail"] = ()
     assert sweep.run(path, out, seeds=(0,)) == 0 and [r["setting"] for r in sweep.done_runs(out)] == ["b", "a"]
+    assert not (out / "failed" / "a-M1S1-s0.log").exists()
 
 
 def test_one_sweep_command_at_a_time_per_folder(tmp_path, monkeypatch):
