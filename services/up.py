@@ -79,12 +79,12 @@ class UpConfig:
         return Path(self.run_dir or f"runs/{self.run}")
 
 
-# The settings `tscl up` gives its children itself (in _run), and where a user sets them instead: a
-# value for one of them in a config file would be silently replaced.
+# The settings `tscl up` gives its children itself (in _run), and where a user sets them instead
+# (None: nowhere): a value for one of them in a config file would be silently replaced.
 SET_BY_UP = {
     "learner": {"run": "[up] run", "run_dir": "[up] run_dir", "max_frames": "[up] frames", "mode": "[up] mode",
                 "seed": "[up] seed", "resume": "[up] resume", "zenoh": "[up] listen"},
-    "worker": {"run": "[up] run", "worker_id": "w0, w1, ... by tscl up", "envs": "[up] envs_per_worker",
+    "worker": {"run": "[up] run", "worker_id": None, "envs": "[up] envs_per_worker",
                "subtask": "[up] subtask", "seed": "[up] seed", "zenoh": "[up] listen"},
     "teacher": {"run": "[up] run", "run_dir": "[up] run_dir", "resume": "[up] resume", "zenoh": "[up] listen"},
     "curriculum": {"seed": "[up] seed"},
@@ -101,8 +101,10 @@ def check_tables(data: dict) -> None:
                          "give a zenoh config to tscl router, learner, worker and teacher run apart")
     for table, keys in SET_BY_UP.items():
         for key in data.get(table, {}):
+            if key in keys and keys[key] is None:
+                raise ValueError(f"{table}.{key} is set by tscl up itself (w0, w1, ...); leave it out")
             if key in keys:
-                raise ValueError(f"{table}.{key} is set by tscl up from {keys[key]}; set it there")
+                raise ValueError(f"{table}.{key} is set by tscl up from {keys[key]}; set that instead")
 
 
 def _child(target: str, cfg: Any, log_path: str) -> None:

@@ -55,8 +55,9 @@ def run(args, tmp_path=None, toml=None):
         # A value that would be silently unused, or fail only once a run is under way:
         (["up"], "[a2cc]\nlr = 1e-3\n", "'a2cc' is not a known table; the tables are up, learner,"),
         (["up"], "[a2c]\nlr = inf\n", "learner.a2c.lr must be a finite number; got inf"),
-        (["up"], "[learner]\nmode = 'async'\n", "learner.mode is set by tscl up from [up] mode; set it there"),
+        (["up"], "[learner]\nmode = 'async'\n", "learner.mode is set by tscl up from [up] mode; set that instead"),
         (["up"], "[worker]\nenvs = 4\n", "worker.envs is set by tscl up from [up] envs_per_worker"),
+        (["up"], "[worker]\nworker_id = 'a'\n", "worker.worker_id is set by tscl up itself (w0, w1, ...); leave it out"),
         (["up"], "[zenoh]\nconnect = ['tcp/127.0.0.1:1']\n", "[zenoh] is not used by tscl up"),
         (["up"], "[worker]\ngrid_file = '/missing.toml'\n", "grid file /missing.toml: No such file or directory"),
         (["up", "--trajectory", "C"], None, "--trajectory needs a teacher: give --curriculum"),
