@@ -337,6 +337,8 @@ def bench_learn(
         cfg = BenchLearnConfig(tasks=tuple(task or BenchLearnConfig.tasks), systems=tuple(system or BenchLearnConfig.systems),
                                seeds=seeds, eval_every=eval_every, episodes=episodes, max_frames=max_frames,
                                config=_str(config))
+        if out is not None:  # opened now: a path it cannot append to fails before the first run, not after it
+            open(out, "a").close()
     load = os.getloadavg()
 
     def log(r) -> None:
