@@ -288,12 +288,15 @@ def _plot(rows: list[dict], order: list[str], budget: int) -> bytes | None:
             r = next((r for r in rows if r["setting"] == name and r["subtask"] == subtask and r["threshold"] == t), None)
             if r is None:
                 continue
-            xs = [f if f is not None else budget for f in r["per_seed"]]
-            ax.scatter(xs, [y] * len(xs), s=14, color=["C0" if f is not None else "C3" for f in r["per_seed"]])
+            hits = [f for f in r["per_seed"] if f is not None]
+            misses = len(r["per_seed"]) - len(hits)
+            ax.scatter(hits, [y] * len(hits), s=14, color="C0")
+            ax.scatter([budget * 1.04] * misses, [y] * misses, s=20, color="C3", marker=">")  # past the budget line
             if r["frames"] is not None:
                 ax.plot([r["frames"]] * 2, [y - 0.3, y + 0.3], color="k", lw=1.5)
         ax.set_title(f"{subtask}: frames to {t:.0%} held-out success", fontsize=9)
-        ax.set_xlabel("learner frames (bar: median; red, at the budget: not reached)", fontsize=8)
+        ax.axvline(budget, color="0.5", lw=0.8, ls="--")
+        ax.set_xlabel("learner frames (bar: median; red: not by the budget)", fontsize=8)
         ax.set_yticks(range(len(names)), names, fontsize=8)
         _frames_axis(ax, int(budget * 1.1))
         ax.grid(axis="x", alpha=0.3)
