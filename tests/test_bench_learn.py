@@ -85,6 +85,28 @@ def test_sweep_resumes_and_measures_a_changed_setting_again(tmp_path):
     assert json.loads((out / "runs.jsonl").read_text().splitlines()[-1])["changes"] == {"a2c": {"optimizer": "rmsprop"}}
 
 
+@pytest.mark.integration
+@pytest.mark.timeout(240)
+def test_a_killed_sweep_leaves_no_training_behind(procs, tmp_path):
+    # Its tscl up and snapshot evaluator get the kernel's parent-death signal: left running, they
+    # would take the CPU of the resumed sweep's runs.
+    import signal
+
+    from tests.conftest import alive, children_of, wait_for
+
+    path = tmp_path / "s.toml"
+    path.write_text("[sweep]\ntasks = ['M1S1:1.0']\nseeds = 1\neval_every = 2000\nepisodes = 4\nmax_frames = 100000000\n"
+                    "[base.up]\nworkers = 1\nenvs_per_worker = 4\n[settings.a]\n")
+    out = tmp_path / "out"
+    p = procs.start("sweep", str(path), "--out", str(out), name="sweep")
+    wait_for(lambda: any(out.glob("tmp/*/snapshots/evals.jsonl")), 150, what="a run training and evaluated")
+    children = children_of(p.pid)
+    assert len(children) == 2, children  # tscl up and the snapshot evaluator
+    p.send_signal(signal.SIGKILL)
+    p.wait(10)
+    wait_for(lambda: not any(alive(c) for c in children), 60, what="the killed sweep's tscl up and evaluator to stop")
+
+
 def test_a_sweep_leaves_a_run_that_would_not_fit_its_time_box(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text("[sweep]\ntasks = ['M1S1:1.0']\nseeds = 1\n[settings.small]\n[settings.adam.a2c]\noptimizer = 'adam'\n")

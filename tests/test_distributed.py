@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from common.runlog import whole_lines
-from tests.conftest import wait_for
+from tests.conftest import alive, children_of, wait_for
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 
@@ -115,14 +115,6 @@ def test_up_trains_and_evaluates_a_model_with_memory(procs, endpoint, tmp_path, 
     assert len(rows) >= 3, rows  # the header, the untrained model's row, at least one after training
 
 
-def _alive(pid: int) -> bool:
-    """Running, not a zombie waiting to be reaped (a container's init may never reap it)."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
 def test_the_services_of_a_killed_up_checkpoint_and_stop(procs, endpoint, tmp_path):
     # A SIGKILL leaves `tscl up` no chance to stop its children: the kernel's parent-death signal
     # must, or they train on as orphans on the shared cores.
@@ -130,10 +122,10 @@ def test_the_services_of_a_killed_up_checkpoint_and_stop(procs, endpoint, tmp_pa
     up = procs.start("up", "--listen", endpoint, "--run", "k", "--run-dir", str(run_dir), "--workers", "2",
                      "--envs-per-worker", "4", "--frames", "100000000", "--no-progress", name="up")
     wait_for(lambda: last_frames(run_dir) > 0, 120, what="training")
-    children = [int(c) for c in Path(f"/proc/{up.pid}/task/{up.pid}/children").read_text().split()]
+    children = children_of(up.pid)
     assert len(children) >= 3, children  # the learner, two workers (and multiprocessing's resource tracker)
     up.send_signal(signal.SIGKILL)
     up.wait(10)
-    wait_for(lambda: not any(_alive(c) for c in children), 60, what="every child of the killed tscl up to stop")
+    wait_for(lambda: not any(alive(c) for c in children), 60, what="every child of the killed tscl up to stop")
     assert "SIGTERM received, stopping" in (run_dir / "logs" / "learner.log").read_text()
     assert (run_dir / "checkpoint.pt").exists()
