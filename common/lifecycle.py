@@ -10,6 +10,11 @@ import sys
 import threading
 
 
+STOP_WITH_PARENT_ENV = "TSCL_STOP_WITH_PARENT"
+"""Set to 1 in a child's environment by a tool that starts it (`tscl experiment`, `tscl sweep`):
+the child stops when the tool dies, as `tscl up`'s own children do."""
+
+
 def setup_process(name: str, threads: int = 1, level: int = logging.INFO) -> threading.Event:
     """Configure logging, torch threads and malloc, and return an Event set by SIGTERM/SIGINT.
 
@@ -17,6 +22,9 @@ def setup_process(name: str, threads: int = 1, level: int = logging.INFO) -> thr
     deliberately instead of letting each one grab every core.
     """
     import torch
+
+    if os.environ.get(STOP_WITH_PARENT_ENV) == "1":
+        stop_with_parent()
 
     keep_large_buffers()
     torch.set_num_threads(threads)

@@ -196,7 +196,7 @@ def _up_config(cfg: BenchLearnConfig, folder: Path) -> Path:
 def measure(cfg: BenchLearnConfig, system: str, task: str, seed: int, log=None, work_dir: Path | None = None) -> Run:
     """Train `system` on `task` with `seed` until every threshold is passed (or max_frames), in a
     temporary folder (under `work_dir`, default the system's)."""
-    from common.lifecycle import stop_with_parent
+    from common.lifecycle import STOP_WITH_PARENT_ENV
 
     subtask, thresholds = parse_task(task)
     run = Run(system, subtask, seed, thresholds)
@@ -219,10 +219,11 @@ def measure(cfg: BenchLearnConfig, system: str, task: str, seed: int, log=None, 
                    str(seed), str(cfg.max_frames), str(cfg.eval_every), str(cfg.torch_ac_procs)]
         out = open(folder / "train.log", "w")
         t0 = time.time()
-        # Both stop if this process is killed: a training left behind would take the CPU of the next measurement.
-        train = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, preexec_fn=stop_with_parent)
+        # Both stop if this process is killed (the evaluator watches its parent): a training left
+        # behind would take the CPU of the next measurement.
+        train = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=dict(os.environ, **{STOP_WITH_PARENT_ENV: "1"}))
         evaluator = subprocess.Popen([sys.executable, "-c", "import lab.bench_learn as b; b._snapshot_evaluator()",
-                                      str(snaps), subtask, str(cfg.episodes), config], preexec_fn=stop_with_parent)
+                                      str(snaps), subtask, str(cfg.episodes), config])
         rusage = None
         try:
             while True:

@@ -487,9 +487,12 @@ def training_ahead(active: dict, todo: list, pace: Pace) -> bool:
 
 
 def _start(args: list[str], log_path: Path) -> subprocess.Popen:
+    """A `tscl` command as a child that stops if this process is killed (it would train on, holding its run folder)."""
+    from common.lifecycle import STOP_WITH_PARENT_ENV
+
     with open(log_path, "a") as out:
         return subprocess.Popen([sys.executable, "-m", "cli", *args], stdout=out, stderr=subprocess.STDOUT,
-                                env=dict(os.environ, PYTHONUNBUFFERED="1"))
+                                env=dict(os.environ, PYTHONUNBUFFERED="1", **{STOP_WITH_PARENT_ENV: "1"}))
 
 
 def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) -> int:

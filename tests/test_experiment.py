@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from cli import app
 from lab import experiment as ex
-from tests.conftest import wait_for
+from tests.conftest import alive, children_of, wait_for
 
 B = ["M1S1", "M2S1", "M2S2", "M3S2", "M3S3"]
 
@@ -312,6 +312,23 @@ def test_a_run_stopped_then_killed_mid_way_ends_like_an_uncut_one(procs, tmp_pat
     decisions = [json.loads(line) for line in (run / "teacher_decisions.jsonl").read_text().splitlines()]
     a = ["M1S1", "M2S1", "M3S1", "M3S2", "M3S3"]  # 2,000 frames each, then the target
     assert decisions and all(d["subtask"] == a[min(d["frames"] // 2000, 4)] for d in decisions), decisions
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(240)
+def test_the_runs_of_a_killed_experiment_checkpoint_and_stop(procs, tmp_path):
+    # Left running, a run would train on holding its folder, and the experiment run again would
+    # find it in use and report it failed.
+    run = tmp_path / "exp" / "trajectory" / "baseline-s0"
+    p = procs.start("experiment", "trajectory", "--out", str(tmp_path / "exp"), *TINY, "--scale", "1",
+                    "--only", "baseline", "--no-plot", name="experiment")
+    wait_for(lambda: ex.frames_so_far(run) > 0 or p.poll() is not None, 150, what="training")
+    assert p.poll() is None, procs.log(p)
+    (up,) = children_of(p.pid)
+    p.send_signal(signal.SIGKILL)
+    p.wait(10)
+    wait_for(lambda: not alive(up), 60, what="the killed experiment's tscl up to stop")
+    assert "SIGTERM received, stopping" in (run / "logs" / "learner.log").read_text()
 
 
 @pytest.mark.integration
