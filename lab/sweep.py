@@ -19,8 +19,8 @@ options); a run already there with both hashes is not run again, so the same com
 a sweep, and a setting whose config or measurement changed is measured anew (the table shows
 the runs the file makes now; older ones stay in runs.jsonl).
 A run cut off mid-way is lost (it is measured again), so a sweep that spans sessions takes a
-time box (`within` hours): a run that the longest run of its task so far says would not end
-in it is left for the next command. `<out>/table.md` and `<out>/sweep.png` are rewritten after
+time box (`within` hours): a run that the longest run of its setting and task so far (or of
+any setting, for one not yet run) says would not end in it is left for the next command. `<out>/table.md` and `<out>/sweep.png` are rewritten after
 every run.
 """
 
@@ -135,11 +135,13 @@ RUN_OVERHEAD_S = 60.0
 """What a run takes beyond its recorded seconds (to its last snapshot): start-up, the last evaluation."""
 
 
-def expected_seconds(records: list[dict], measure: str) -> float | None:
-    """What a run measured as `measure` (measure_sha) may take: the longest one so far (a run stops
-    early once every threshold is passed, so the longest is the one that went to the budget) and
-    the overhead; None before any."""
-    seconds = [r["seconds"] for r in records if r.get("measure") == measure]
+def expected_seconds(records: list[dict], measure: str, sha: str) -> float | None:
+    """What a run of setting `sha` measured as `measure` (measure_sha) may take: the longest such run
+    so far (a run stops early once every threshold is passed, so the longest is the one that went to
+    the budget), or for a setting not yet run the longest of any setting; and the overhead; None
+    before any. Per setting, because settings differ by up to 3x in frames/s (the memory option)."""
+    measured = [r for r in records if r.get("measure") == measure]
+    seconds = [r["seconds"] for r in measured if r["sha"] == sha] or [r["seconds"] for r in measured]
     return max(seconds) + RUN_OVERHEAD_S if seconds else None
 
 
@@ -185,7 +187,7 @@ def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds:
         failed = 0
         for i, (seed, task, s) in enumerate(todo):
             measure_key = measure_sha(bench, task)
-            expected = expected_seconds(done_runs(out), measure_key)
+            expected = expected_seconds(done_runs(out), measure_key, s.sha)
             left = len(todo) - i
             if deadline is not None and expected is not None and clock() + expected > deadline:
                 log(f"not starting {s.name} {task} seed {seed}: a run may take {expected / 60:.0f} min, past the time box; "

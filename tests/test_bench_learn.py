@@ -125,6 +125,18 @@ def test_a_sweep_leaves_a_run_that_would_not_fit_its_time_box(tmp_path):
         sweep.run(path, out, within=0)
 
 
+def test_a_sweep_estimates_a_run_by_its_own_setting_first():
+    # The memory option runs at a third of the frames/s: its first seed's run says what its second
+    # takes, and it must not make every other setting's run look as long.
+    runs = [{"setting": "base", "sha": "b", "measure": "m", "seconds": 500.0},
+            {"setting": "memory", "sha": "mem", "measure": "m", "seconds": 1500.0},
+            {"setting": "base", "sha": "b", "measure": "other", "seconds": 9000.0}]
+    assert sweep.expected_seconds(runs, "m", "b") == 500.0 + sweep.RUN_OVERHEAD_S
+    assert sweep.expected_seconds(runs, "m", "mem") == 1500.0 + sweep.RUN_OVERHEAD_S
+    assert sweep.expected_seconds(runs, "m", "new") == 1500.0 + sweep.RUN_OVERHEAD_S  # not run yet: the longest
+    assert sweep.expected_seconds(runs, "none", "b") is None
+
+
 @pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[1] / "lab" / "sweeps").glob("*.toml")),
                          ids=lambda p: p.name)
 def test_every_sweep_file_holds_valid_settings(path):
