@@ -20,8 +20,9 @@ a sweep, and a setting whose config or measurement changed is measured anew (the
 the runs the file makes now; older ones stay in runs.jsonl).
 A run cut off mid-way is lost (it is measured again), so a sweep that spans sessions takes a
 time box (`within` hours): a run that the longest run of its setting and task so far (or of
-any setting, for one not yet run) says would not end in it is left for the next command. `<out>/table.md` and `<out>/sweep.png` are rewritten after
-every run.
+any setting, for one not yet run) says would not end in it is left for the next command.
+After every run, `<out>/table.md` and `sweep.png` (frames and seconds to each threshold) and
+`curves.md` and `curves.png` (success at each evaluation, per setting) are rewritten.
 """
 
 from __future__ import annotations
@@ -240,12 +241,14 @@ def _changes_text(changes: dict) -> str:
 
 
 def write_results(out: Path, bench: BenchLearnConfig, settings: list[Setting]) -> None:
-    """table.md and sweep.png from the runs of runs.jsonl that the file's settings and options
-    make now (older records stay in runs.jsonl); each file replaced whole."""
+    """table.md, sweep.png (frames to each threshold), curves.md and curves.png (success per
+    evaluation) from the runs of runs.jsonl that the file's settings and options make now (older
+    records stay in runs.jsonl); each file replaced whole."""
     from common.checkpoint import write_atomic
 
     order = [s.name for s in settings]
-    rows = summary(current_runs(done_runs(out), bench, settings), order)
+    records = current_runs(done_runs(out), bench, settings)
+    rows = summary(records, order)
     lines = ["| setting | change from the base | subtask | success | reached | frames (median) | seconds (median) | "
              "frames per seed | success at the end | frames/s | CPU-s / 1K frames |", "|" + " --- |" * 11]
     for r in rows:
@@ -259,9 +262,57 @@ def write_results(out: Path, bench: BenchLearnConfig, settings: list[Setting]) -
             "last evaluation's (at the budget, or where the run stopped once every threshold was passed). frames/s: "
             "frames over seconds from the start of `tscl up`, start-up included.\n")
     write_atomic(out / "table.md", text.encode(), sync=False)
-    png = _plot(rows, order, bench.max_frames)
-    if png is not None:
-        write_atomic(out / "sweep.png", png, sync=False)
+    runs_curves = curves(records, order, bench.eval_every)
+    write_atomic(out / "curves.md", curves_markdown(runs_curves, bench).encode(), sync=False)
+    for name, png in (("sweep.png", _plot(rows, order, bench.max_frames)),
+                      ("curves.png", _plot_curves(runs_curves, bench.max_frames))):
+        if png is not None:
+            write_atomic(out / name, png, sync=False)
+
+
+def curves(records: list[dict], order: list[str], eval_every: int) -> list[dict]:
+    """Per (subtask, setting in `order`): held-out success at each evaluation, one {frames: success}
+    per seed in seed order (a run that passed every threshold stopped there, so it has fewer). The
+    frames are the evaluation's point, a multiple of `eval_every`: its snapshot is of the first
+    update past it, a little later for a setting with bigger rounds."""
+    out = []
+    for subtask in sorted({r["subtask"] for r in records}):
+        for name in order:
+            mine = sorted((r for r in records if r["setting"] == name and r["subtask"] == subtask), key=lambda r: r["seed"])
+            if mine:
+                out.append({"setting": name, "subtask": subtask, "seeds": [r["seed"] for r in mine],
+                            "points": [{f // eval_every * eval_every: success for f, _, success in r["evals"]}
+                                       for r in mine]})
+    return out
+
+
+CURVE_COLUMNS = 10
+"""Evaluation points shown per row of curves.md (evenly spaced, the last one included)."""
+
+
+def curves_markdown(lines: list[dict], bench: BenchLearnConfig) -> str:
+    """curves.md: per subtask, each setting's mean held-out success over its seeds at evenly spaced
+    evaluations; "(n)" where only n seeds' runs got there."""
+    from lab.plots import _short_frames
+
+    text = [f"Held-out success (sampled policy, {bench.episodes} episodes an evaluation), mean over the seeds "
+            "of each setting; (n): only n seeds' runs went that far (a run stops once it has passed every "
+            "threshold).", ""]
+    for subtask in dict.fromkeys(c["subtask"] for c in lines):
+        mine = [c for c in lines if c["subtask"] == subtask]
+        frames = sorted({f for c in mine for p in c["points"] for f in p})
+        step = -(-len(frames) // CURVE_COLUMNS)
+        shown = frames[::-1][::step][::-1]  # evenly spaced, ending at the last
+        text += [f"**{subtask}**", "", "| setting | seeds | " + " | ".join(_short_frames(f) for f in shown) + " |",
+                 "|" + " --- |" * (len(shown) + 2)]
+        for c in mine:
+            cells = []
+            for f in shown:
+                got = [p[f] for p in c["points"] if f in p]
+                cells.append("-" if not got else f"{sum(got) / len(got):.1%}" + ("" if len(got) == len(c["points"]) else f" ({len(got)})"))
+            text.append(f"| {c['setting']} | {len(c['seeds'])} | " + " | ".join(cells) + " |")
+        text.append("")
+    return "\n".join(text)
 
 
 def _fmt(x, pattern: str) -> str:
@@ -270,13 +321,7 @@ def _fmt(x, pattern: str) -> str:
 
 def _plot(rows: list[dict], order: list[str], budget: int) -> bytes | None:
     """The figure as PNG bytes (None without rows): per setting, each seed's frames to each threshold."""
-    import io
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     panels = sorted({(r["subtask"], r["threshold"]) for r in rows})
     if not panels:
         return None
@@ -302,9 +347,56 @@ def _plot(rows: list[dict], order: list[str], budget: int) -> bytes | None:
         ax.set_yticks(range(len(names)), names, fontsize=8)
         _frames_axis(ax, int(budget * 1.1))
         ax.grid(axis="x", alpha=0.3)
+    return _png(fig)
+
+
+
+def _plot_curves(lines: list[dict], budget: int) -> bytes | None:
+    """The learning curves as PNG bytes (None without runs): per subtask, each setting's mean over its
+    seeds (thick, where every seed's run got there) and each seed's run (thin)."""
+    plt = _pyplot()
+    from lab.plots import _frames_axis
+
+    subtasks = list(dict.fromkeys(c["subtask"] for c in lines))
+    if not subtasks:
+        return None
+    fig, axes = plt.subplots(1, len(subtasks), figsize=(6 * len(subtasks), 4.5), squeeze=False)
+    for ax, subtask in zip(axes[0], subtasks):
+        mine = [c for c in lines if c["subtask"] == subtask]
+        cmap = plt.get_cmap("tab10" if len(mine) <= 10 else "tab20")  # tab20 pairs light and dark of a hue
+        for k, c in enumerate(mine):
+            color = cmap(k % cmap.N)
+            for p in c["points"]:
+                ax.plot(sorted(p), [p[f] for f in sorted(p)], color=color, lw=0.6, alpha=0.5)
+            common = sorted(set.intersection(*(set(p) for p in c["points"])))
+            ax.plot(common, [sum(p[f] for p in c["points"]) / len(c["points"]) for f in common], color=color, lw=1.8,
+                    label=f"{c['setting']} (n={len(c['points'])})")
+        ax.set_title(f"{subtask}: held-out success (sampled)", fontsize=9)
+        ax.set_xlabel("learner frames (thick: mean over seeds; thin: each seed)", fontsize=8)
+        _frames_axis(ax, budget)
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=2, loc="upper left")
+    return _png(fig)
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only; no display
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _png(fig) -> bytes:
+    """The figure as PNG bytes, closed."""
+    import io
+
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
     return buf.getvalue()
-

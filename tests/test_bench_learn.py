@@ -75,6 +75,8 @@ def test_sweep_resumes_and_measures_a_changed_setting_again(tmp_path):
     assert [r["setting"] for r in records] == ["small", "adam"]
     assert records[1]["changes"] == {"a2c": {"optimizer": "adam"}}
     assert (out / "table.md").read_text().count("| M1S1 |") == 2 and (out / "sweep.png").stat().st_size > 0
+    curves = (out / "curves.md").read_text()
+    assert "| small | 1 |" in curves and "| adam | 1 |" in curves and (out / "curves.png").stat().st_size > 0
     assert "optimizer = \"adam\"" in (out / "configs" / "adam.toml").read_text()
     assert sweep.run(path, out) == 0  # nothing left to do
     assert len(sweep.done_runs(out)) == 2
@@ -205,6 +207,24 @@ def test_a_sweep_run_again_under_other_options_measures_again_and_tables_only_th
     assert "| b | a2c.lr = 0.003 | M1S1 | 50% | 1/1 | 300,000 |" in table and "0.002" not in table
     assert "| a | a2c.lr = 0.001 | M1S1 | 90% | 1/1 |" in table and "Each run up to 2,000 frames" in table
     assert len(sweep.done_runs(out)) == 6  # the older runs stay in runs.jsonl
+
+
+def test_sweep_curves_put_each_evaluation_on_its_point_and_mark_stopped_runs():
+    # Snapshots are of the first update past each point (at 16 steps x 32 envs, 512 frames a round):
+    # they share a column with the defaults'. Seed 1 passed every threshold at 200K and stopped.
+    bench = BenchLearnConfig(tasks=("M1S1:0.5",), eval_every=100_000, episodes=200)
+    runs = [{"setting": "a", "subtask": "M1S1", "seed": 1, "evals": [[100_160, 9.0, 0.3], [200_000, 18.0, 0.6]]},
+            {"setting": "a", "subtask": "M1S1", "seed": 0, "evals": [[100_512, 9.0, 0.1], [200_192, 18.0, 0.2],
+                                                                       [300_032, 27.0, 0.4]]}]
+    lines = sweep.curves(runs, ["a"], bench.eval_every)
+    assert lines == [{"setting": "a", "subtask": "M1S1", "seeds": [0, 1],
+                      "points": [{100_000: 0.1, 200_000: 0.2, 300_000: 0.4}, {100_000: 0.3, 200_000: 0.6}]}]
+    text = sweep.curves_markdown(lines, bench)
+    assert "| setting | seeds | 100K | 200K | 300K |" in text and "| a | 2 | 20.0% | 40.0% | 40.0% (1) |" in text
+    long = [{"setting": "a", "subtask": "M1S1", "seeds": [0], "points": [{k * 100_000: k / 100 for k in range(1, 26)}]}]
+    header = next(line for line in sweep.curves_markdown(long, bench).splitlines() if line.startswith("| setting"))
+    assert header == "| setting | seeds | 100K | 400K | 700K | 1M | 1.3M | 1.6M | 1.9M | 2.2M | 2.5M |"  # ends at the last
+    assert sweep._plot_curves(lines, 300_000)[:4] == b"\x89PNG"
 
 
 def test_a_failed_run_is_kept_and_the_sweep_goes_on(tmp_path, monkeypatch):
