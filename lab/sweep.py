@@ -290,7 +290,7 @@ CURVE_COLUMNS = 10
 """Evaluation points shown per row of curves.md (evenly spaced, the last one included)."""
 
 
-def curves_markdown(lines: list[dict], bench: BenchLearnConfig) -> str:
+def curves_markdown(per_setting: list[dict], bench: BenchLearnConfig) -> str:
     """curves.md: per subtask, each setting's mean held-out success over its seeds at evenly spaced
     evaluations; "(n)" where only n seeds' runs got there."""
     from lab.plots import _short_frames
@@ -298,8 +298,8 @@ def curves_markdown(lines: list[dict], bench: BenchLearnConfig) -> str:
     text = [f"Held-out success (sampled policy, {bench.episodes} episodes an evaluation), mean over the seeds "
             "of each setting; (n): only n seeds' runs went that far (a run stops once it has passed every "
             "threshold).", ""]
-    for subtask in dict.fromkeys(c["subtask"] for c in lines):
-        mine = [c for c in lines if c["subtask"] == subtask]
+    for subtask in dict.fromkeys(c["subtask"] for c in per_setting):
+        mine = [c for c in per_setting if c["subtask"] == subtask]
         frames = sorted({f for c in mine for p in c["points"] for f in p})
         step = -(-len(frames) // CURVE_COLUMNS)
         shown = frames[::-1][::step][::-1]  # evenly spaced, ending at the last
@@ -309,7 +309,8 @@ def curves_markdown(lines: list[dict], bench: BenchLearnConfig) -> str:
             cells = []
             for f in shown:
                 got = [p[f] for p in c["points"] if f in p]
-                cells.append("-" if not got else f"{sum(got) / len(got):.1%}" + ("" if len(got) == len(c["points"]) else f" ({len(got)})"))
+                fewer = "" if len(got) == len(c["points"]) else f" ({len(got)})"
+                cells.append(f"{sum(got) / len(got):.1%}{fewer}" if got else "-")
             text.append(f"| {c['setting']} | {len(c['seeds'])} | " + " | ".join(cells) + " |")
         text.append("")
     return "\n".join(text)
@@ -350,20 +351,19 @@ def _plot(rows: list[dict], order: list[str], budget: int) -> bytes | None:
     return _png(fig)
 
 
-
-def _plot_curves(lines: list[dict], budget: int) -> bytes | None:
+def _plot_curves(per_setting: list[dict], budget: int) -> bytes | None:
     """The learning curves as PNG bytes (None without runs): per subtask, each setting's mean over its
     seeds (thick, where every seed's run got there) and each seed's run (thin)."""
     plt = _pyplot()
     from lab.plots import _frames_axis
 
-    subtasks = list(dict.fromkeys(c["subtask"] for c in lines))
+    subtasks = list(dict.fromkeys(c["subtask"] for c in per_setting))
     if not subtasks:
         return None
     fig, axes = plt.subplots(1, len(subtasks), figsize=(6 * len(subtasks), 4.5), squeeze=False)
     for ax, subtask in zip(axes[0], subtasks):
-        mine = [c for c in lines if c["subtask"] == subtask]
-        cmap = plt.get_cmap("tab10" if len(mine) <= 10 else "tab20")  # tab20 pairs light and dark of a hue
+        mine = [c for c in per_setting if c["subtask"] == subtask]
+        cmap = plt.get_cmap("tab10" if len(mine) <= 10 else "tab20")  # tab20's neighbours share a hue
         for k, c in enumerate(mine):
             color = cmap(k % cmap.N)
             for p in c["points"]:
