@@ -28,7 +28,8 @@ class A2CConfig:
     gamma: float = 0.99
     """Discount factor, in [0, 1]."""
     gae_lambda: float = 0.95
-    """GAE lambda, in [0, 1]; 1 gives plain n-step returns."""
+    """GAE lambda, in [0, 1]; 1 gives plain n-step returns. V-trace (pipelined and async) uses it
+    too, in its trace coefficients."""
     entropy_coef: float = 0.01
     """Weight of the entropy bonus, >= 0."""
     value_coef: float = 0.5
@@ -98,15 +99,16 @@ def gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor,
 
 def vtrace(behaviour_logp: torch.Tensor, target_logp: torch.Tensor, rewards: torch.Tensor,
            values: torch.Tensor, dones: torch.Tensor, last_value: torch.Tensor, gamma: float,
-           rho_bar: float, c_bar: float) -> tuple[torch.Tensor, torch.Tensor]:
+           rho_bar: float, c_bar: float, lam: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
     """V-trace targets and policy-gradient advantages (Espeholt et al. 2018, IMPALA, eq. 1).
 
-    All [T, B] but last_value [B]. With target == behaviour and rho_bar = c_bar = 1 this is
-    exactly `gae(..., lam=1)`: vs are the n-step returns and pg_advantages = vs - V.
+    All [T, B] but last_value [B]. lam discounts the traces as in IMPALA's remark 2, c_t = lam
+    min(c_bar, pi/mu): with target == behaviour and rho_bar = c_bar = 1, vs are exactly the
+    returns of `gae(..., lam)` (the n-step returns at lam = 1, where pg_advantages = vs - V too).
     """
     ratios = torch.exp(target_logp - behaviour_logp)  # pi(a_t|x_t) / mu(a_t|x_t)
     rhos = ratios.clamp(max=rho_bar)
-    cs = ratios.clamp(max=c_bar)
+    cs = lam * ratios.clamp(max=c_bar)
     discounts = gamma * (~dones).to(values.dtype)
     next_values = torch.cat([values[1:], last_value.unsqueeze(0)])  # T x B: V(x_{t+1})
     # delta_t V = rho_t (r_t + gamma V(x_{t+1}) - V(x_t))
@@ -230,7 +232,7 @@ def update(model: nn.Module, optimizer: torch.optim.Optimizer, rollout: Rollout,
             target_logp = dist.log_prob(actions)
             returns, advantages = _vtrace(behaviour_logp, target_logp, rewards, values, dones,
                                           last_value, cfg.gamma, cfg.vtrace_rho_bar,
-                                          cfg.vtrace_c_bar)
+                                          cfg.vtrace_c_bar, cfg.gae_lambda)
             ratios = torch.exp(target_logp - behaviour_logp)
             stats["charts/rho_mean"] = ratios.mean().item()
             stats["charts/rho_clipped_frac"] = (ratios > cfg.vtrace_rho_bar).float().mean().item()

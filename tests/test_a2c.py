@@ -108,6 +108,19 @@ def test_vtrace_on_policy_is_nstep():
     torch.testing.assert_close(vs, nstep_returns(rewards, dones, last_value, 0.9))
 
 
+def test_vtrace_on_policy_targets_are_the_gae_returns_of_its_lambda():
+    # The config's gae_lambda holds in every mode: pipelined and async train on the same
+    # targets as sync when the policy has not moved.
+    rewards, values, dones, last_value = random_batch(seed=5)
+    logp = torch.log(torch.rand(rewards.shape, generator=torch.Generator().manual_seed(6)))
+    vs, pg = vtrace(logp, logp, rewards, values, dones, last_value, gamma=0.9, rho_bar=1.0, c_bar=1.0, lam=0.8)
+    adv, ret = gae(rewards, values, dones, last_value, gamma=0.9, lam=0.8)
+    torch.testing.assert_close(vs, ret)
+    next_vs = torch.cat([vs[1:], last_value[None]])
+    torch.testing.assert_close(pg, rewards + 0.9 * (~dones) * next_vs - values)  # IMPALA's, not GAE's advantage
+    assert not torch.allclose(vs, gae(rewards, values, dones, last_value, gamma=0.9, lam=1.0)[1])
+
+
 def make_model(seed=0, **kw):
     torch.manual_seed(seed)
     return ACModel(ModelConfig(**SIZES, **kw))
