@@ -77,7 +77,8 @@ class EnvSlots:
     """B household environments stepped in-process, each with its own subtask and seed stream.
 
     A slot's subtask may be changed at any time; it takes effect at that slot's next reset, so
-    an episode is never cut short by a new assignment.
+    an episode is never cut short by a new assignment (one that has not taken a step yet switches
+    at once).
     """
 
     def __init__(self, n: int, subtask: str, seed: int, *, seeds: tuple[int, int] = TRAIN_SEEDS, make_env=None):
@@ -103,20 +104,30 @@ class EnvSlots:
         return len(self.envs)
 
     def assign(self, env: int, subtask: str) -> None:
-        """Run `subtask` from the next reset of slot `env` (-1: every slot)."""
+        """Run `subtask` from the next reset of slot `env` (-1: every slot). A slot whose episode
+        has not taken a step switches now, on the seed it drew: a worker's first episodes, reset
+        before the teacher's first assignment came, run the curriculum's subtask, not the default."""
         for i in range(len(self)) if env < 0 else [env]:
             self.next_subtask[i] = subtask
+            if self.length[i] == 0 and subtask != self.subtask[i]:
+                self._set_observation(i, self._reset(i, new_seed=False))
 
-    def _reset(self, i: int) -> dict:
+    def _reset(self, i: int, new_seed: bool = True) -> dict:
         if self.next_subtask[i] != self.subtask[i]:
             self.envs[i].close()
             self.envs[i] = self._make_env(self.next_subtask[i])
             self.subtask[i] = self.next_subtask[i]
-        self.seed[i] = int(self._rngs[i].integers(*self._seeds))
+        if new_seed:
+            self.seed[i] = int(self._rngs[i].integers(*self._seeds))
         obs, _ = self.envs[i].reset(seed=self.seed[i])
         self.ret[i] = 0.0
         self.length[i] = 0
         return obs
+
+    def _set_observation(self, i: int, obs: dict) -> None:
+        self._images[i] = obs["image"]
+        self._directions[i] = obs["direction"]
+        self._tokens[i] = self._encode(obs["mission"])
 
     @staticmethod
     def _encode(mission: str) -> np.ndarray:
@@ -142,10 +153,10 @@ class EnvSlots:
                 dones[i] = True
                 ended.append(EpisodeEnd(i, self.subtask[i], float(self.ret[i]), bool(info.get("success", False)),
                                         int(self.length[i]), self.seed[i], str(info.get("outcome", "timeout"))))
-                obs = self._reset(i)
-                self._tokens[i] = self._encode(obs["mission"])
-            self._images[i] = obs["image"]
-            self._directions[i] = obs["direction"]
+                self._set_observation(i, self._reset(i))
+            else:
+                self._images[i] = obs["image"]
+                self._directions[i] = obs["direction"]
         return rewards, dones, ended
 
 

@@ -397,28 +397,44 @@ def test_monitor_json_prints_one_decision_per_line(procs, endpoint, tmp_path, cl
 # --- the whole system (needs the household env) -----------------------------------------------
 
 
+def episodes_of(session, run: str = "default") -> list[messages.Episode]:
+    """Every episode message of the run from now on, appended as it comes."""
+    got: list[messages.Episode] = []
+    session.declare_subscriber(topics.episodes(run), lambda s: got.append(messages.decode(s.payload.to_bytes(), messages.Episode)))
+    return got
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(300)
+def test_up_with_the_target_curriculum_never_runs_the_default_subtask(procs, endpoint, tmp_path):
+    # The workers' slots reset onto [up] subtask (M1S1) before the teacher's first assignment
+    # comes; the assignment must replace those episodes, not follow them.
+    up = procs.start("up", "--listen", endpoint, "--run-dir", str(tmp_path / "run"), "--workers", "1",
+                     "--envs-per-worker", "4", "--frames", "4000", "--curriculum", "target", "--no-progress", name="up")
+    session = connect_to_up(endpoint, up, procs)
+    try:
+        got = episodes_of(session)
+        assert up.wait(240) == 0, procs.log(up)
+    finally:
+        session.close()
+    assert got, "no episodes seen"
+    assert {e.subtask for e in got} == {"M3S3"}, sorted((e.env, e.subtask) for e in got)
+
+
 @pytest.mark.integration
 @pytest.mark.timeout(300)
 def test_up_with_a_manual_curriculum_follows_its_pacing(procs, endpoint, tmp_path):
     run_dir = tmp_path / "run"
-    episodes: list[tuple[str, int, str]] = []
-    lock = threading.Lock()
     up = procs.start("up", "--listen", endpoint, "--run-dir", str(run_dir), "--workers", "2", "--envs-per-worker", "4",
                      "--frames", "3000", "--curriculum", "manual", "--trajectory", "B", "--pacing", "1000",
                      "--no-progress", name="up")
     session = connect_to_up(endpoint, up, procs)
     try:
-
-        def on_episode(sample):
-            e = messages.decode(sample.payload.to_bytes(), messages.Episode)
-            with lock:
-                episodes.append((e.worker, e.env, e.subtask))
-
-        session.declare_subscriber(topics.episodes("default"), on_episode)
+        got = episodes_of(session)
         assert up.wait(240) == 0, procs.log(up)
     finally:
-        if session is not None:
-            session.close()
+        session.close()
+    episodes = [(e.worker, e.env, e.subtask) for e in got]
 
     decisions = [json.loads(line) for line in (run_dir / DECISIONS_NAME).read_text().splitlines()]
     assert decisions and all(set(d) == DECISION_FIELDS and d["curriculum"] == "manual" for d in decisions)
