@@ -69,6 +69,10 @@ class ModelConfig:
     """Run an LSTMCell over the joint embedding (beyond the paper, which is memoryless)."""
     memory_size: int = 128
     """LSTM hidden size; the memory tensor is [B, 2 * memory_size] (h and c side by side)."""
+    film: bool = False
+    """Condition the second and third conv layers on the mission (FiLM, Perez et al. 2018, as in
+    BabyAI): the mission's GRU state scales and shifts their channels before the ReLU, so the
+    view is encoded for what the mission asks. Beyond the paper, which only concatenates."""
     n_actions: int = 5
     """turn_left, turn_right, move_forward, toggle, pickup."""
 
@@ -79,6 +83,9 @@ class ModelConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"ModelConfig.{name} must be an integer >= 1, got {value!r}")
+        for name in ("use_memory", "film"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"ModelConfig.{name} must be true or false, got {getattr(self, name)!r}")
         if len(self.conv_channels) != 3 or any(c < 1 for c in self.conv_channels):
             raise ValueError(
                 f"ModelConfig.conv_channels must be three integers >= 1, got {self.conv_channels!r}")
@@ -115,6 +122,13 @@ class ACModel(nn.Module):
             nn.Conv2d(c2, c3, 2), nn.ReLU(),
             nn.Flatten(),
         )
+        if cfg.film:
+            # One (scale, shift) pair per channel of conv 2 and conv 3 from the mission; zero
+            # weights and bias, so the network starts as the unconditioned one: x * (1 + 0) + 0.
+            self.film = nn.ModuleList(nn.Linear(cfg.text_hidden, 2 * c) for c in (c2, c3))
+            for layer in self.film:
+                nn.init.zeros_(layer.weight)
+                nn.init.zeros_(layer.bias)
         self.direction_embedding = nn.Embedding(N_DIRECTIONS, cfg.direction_embedding_dim)
         self.word_embedding = nn.Embedding(cfg.vocab_size, cfg.word_embedding_dim, padding_idx=0)
         self.text_rnn = nn.GRU(cfg.word_embedding_dim, cfg.text_hidden, batch_first=True)
@@ -138,8 +152,8 @@ class ACModel(nn.Module):
         """Zero LSTM state [batch, 2 * memory_size] (h then c)."""
         return torch.zeros(batch, 2 * self.cfg.memory_size, device=self.actor[0].weight.device)
 
-    def encode_image(self, images: torch.Tensor) -> torch.Tensor:
-        """uint8 [B, 7, 7, 3] -> [B, conv_channels[-1]]."""
+    def encode_image(self, images: torch.Tensor, text: torch.Tensor | None = None) -> torch.Tensor:
+        """uint8 [B, 7, 7, 3] (and with film the missions' `encode_text` [B, text_hidden]) -> [B, conv_channels[-1]]."""
         # The three lookups (type, colour, state) as one index_select into the tables stacked:
         # its backward (index_add) took 0.8 ms per 165-observation update against 2.1 ms for three
         # embedding backwards, a tenth of the learner's update. The ids are in range (the learner
@@ -147,7 +161,16 @@ class ACModel(nn.Module):
         table = torch.cat([self.type_embedding.weight, self.color_embedding.weight, self.state_embedding.weight])
         ids = images.long() + self.cell_offsets  # B x 7 x 7 x 3
         cells = table.index_select(0, ids.flatten()).view(*ids.shape[:-1], -1)  # B x 7 x 7 x 3E
-        return self.image_conv(cells.permute(0, 3, 1, 2))  # B x 3E x 7 x 7 -> B x C
+        x = cells.permute(0, 3, 1, 2)  # B x 3E x 7 x 7
+        if not self.cfg.film:
+            return self.image_conv(x)  # B x C
+        conv1, relu1, pool, conv2, relu2, conv3, relu3, flatten = self.image_conv
+        x = pool(relu1(conv1(x)))
+        for conv, relu, film in ((conv2, relu2, self.film[0]), (conv3, relu3, self.film[1])):
+            x = conv(x)
+            scale, shift = film(text).unsqueeze(-1).unsqueeze(-1).chunk(2, dim=1)  # B x C x 1 x 1 each
+            x = relu(x * (1 + scale) + shift)  # FiLM: gamma(mission) * x + beta(mission)
+        return flatten(x)
 
     def encode_text(self, tokens: torch.Tensor) -> torch.Tensor:
         """int [B, L], right-padded with PAD=0 -> GRU state after the last real token [B, H]."""
@@ -187,7 +210,7 @@ class ACModel(nn.Module):
     def features(self, images: torch.Tensor, directions: torch.Tensor, text: torch.Tensor,
                  memory: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
         """The joint embedding the actor and the critic read (after the LSTM with use_memory)."""
-        x = torch.cat([self.encode_image(images), text, self.direction_embedding(directions.long())], dim=1)
+        x = torch.cat([self.encode_image(images, text), text, self.direction_embedding(directions.long())], dim=1)
         if not self.cfg.use_memory:
             return x, None
         if memory is None:

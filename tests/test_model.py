@@ -26,10 +26,10 @@ def make_obs(batch: int, length: int = 10, seed: int = 0):
     return images, directions, tokens
 
 
-@pytest.mark.parametrize("use_memory", [False, True])
-def test_output_shapes(use_memory):
+@pytest.mark.parametrize("use_memory,film", [(False, False), (True, False), (False, True), (True, True)])
+def test_output_shapes(use_memory, film):
     torch.manual_seed(0)
-    model = ACModel(ModelConfig(**SIZES, use_memory=use_memory))
+    model = ACModel(ModelConfig(**SIZES, use_memory=use_memory, film=film))
     images, directions, tokens = make_obs(6)
     dist, value, memory = model(images, directions, tokens, model.initial_memory(6))
     assert dist.logits.shape == (6, 5)
@@ -154,6 +154,29 @@ def test_model_config_validation():
         ModelConfig(**SIZES, conv_channels=(16, 32))
     with pytest.raises(dataclasses.FrozenInstanceError):
         ModelConfig(**SIZES).hidden = 3  # type: ignore[misc]
+    with pytest.raises(ValueError, match="ModelConfig.film must be true or false"):
+        ModelConfig(**SIZES, film="yes")
+
+
+def test_film_starts_as_the_plain_network_then_encodes_the_view_for_the_mission():
+    torch.manual_seed(0)
+    plain, film = ACModel(ModelConfig(**SIZES)), ACModel(ModelConfig(**SIZES, film=True))
+    missing, unexpected = film.load_state_dict(plain.state_dict(), strict=False)
+    assert sorted(missing) == ["film.0.bias", "film.0.weight", "film.1.bias", "film.1.weight"] and not unexpected
+    images, directions, tokens = make_obs(6)
+    with torch.no_grad():
+        torch.testing.assert_close(film(images, directions, tokens)[1], plain(images, directions, tokens)[1])
+        text = film.encode_text(tokens)
+        for layer in film.film:
+            layer.weight.normal_(0, 0.5)
+        same_view = images[:1].expand(6, -1, -1, -1)  # one view, six missions
+        views = film.encode_image(same_view, text)
+    assert not torch.allclose(views[0], views[1])  # the view's encoding depends on the mission
+    torch.testing.assert_close(plain.encode_image(same_view)[0], plain.encode_image(same_view)[1])
+    # The FiLM layers learn: an A2C-like loss reaches them.
+    dist, value, _ = film(images, directions, tokens)
+    (dist.log_prob(torch.zeros(6)).sum() + value.sum()).backward()
+    assert all(layer.weight.grad.abs().sum() > 0 for layer in film.film)
 
 
 def test_cell_lookup_matches_three_separate_embeddings_forward_and_backward():
