@@ -397,10 +397,17 @@ def test_monitor_json_prints_one_decision_per_line(procs, endpoint, tmp_path, cl
 # --- the whole system (needs the household env) -----------------------------------------------
 
 
-def episodes_of(session, run: str = "default") -> list[messages.Episode]:
-    """Every episode message of the run from now on, appended as it comes."""
+def episodes_of_up(procs, endpoint: str, *args: str) -> list[messages.Episode]:
+    """Run `tscl up ARGS` to its end on `endpoint`; every episode message it published."""
+    up = procs.start("up", "--listen", endpoint, *args, "--no-progress", name="up")
+    session = connect_to_up(endpoint, up, procs)
     got: list[messages.Episode] = []
-    session.declare_subscriber(topics.episodes(run), lambda s: got.append(messages.decode(s.payload.to_bytes(), messages.Episode)))
+    try:
+        session.declare_subscriber(topics.episodes("default"),
+                                   lambda s: got.append(messages.decode(s.payload.to_bytes(), messages.Episode)))
+        assert up.wait(240) == 0, procs.log(up)
+    finally:
+        session.close()
     return got
 
 
@@ -409,14 +416,8 @@ def episodes_of(session, run: str = "default") -> list[messages.Episode]:
 def test_up_with_the_target_curriculum_never_runs_the_default_subtask(procs, endpoint, tmp_path):
     # The workers' slots reset onto [up] subtask (M1S1) before the teacher's first assignment
     # comes; the assignment must replace those episodes, not follow them.
-    up = procs.start("up", "--listen", endpoint, "--run-dir", str(tmp_path / "run"), "--workers", "1",
-                     "--envs-per-worker", "4", "--frames", "4000", "--curriculum", "target", "--no-progress", name="up")
-    session = connect_to_up(endpoint, up, procs)
-    try:
-        got = episodes_of(session)
-        assert up.wait(240) == 0, procs.log(up)
-    finally:
-        session.close()
+    got = episodes_of_up(procs, endpoint, "--run-dir", str(tmp_path / "run"), "--workers", "1", "--envs-per-worker", "4",
+                         "--frames", "4000", "--curriculum", "target")
     assert got, "no episodes seen"
     assert {e.subtask for e in got} == {"M3S3"}, sorted((e.env, e.subtask) for e in got)
 
@@ -425,16 +426,9 @@ def test_up_with_the_target_curriculum_never_runs_the_default_subtask(procs, end
 @pytest.mark.timeout(300)
 def test_up_with_a_manual_curriculum_follows_its_pacing(procs, endpoint, tmp_path):
     run_dir = tmp_path / "run"
-    up = procs.start("up", "--listen", endpoint, "--run-dir", str(run_dir), "--workers", "2", "--envs-per-worker", "4",
-                     "--frames", "3000", "--curriculum", "manual", "--trajectory", "B", "--pacing", "1000",
-                     "--no-progress", name="up")
-    session = connect_to_up(endpoint, up, procs)
-    try:
-        got = episodes_of(session)
-        assert up.wait(240) == 0, procs.log(up)
-    finally:
-        session.close()
-    episodes = [(e.worker, e.env, e.subtask) for e in got]
+    episodes = [(e.worker, e.env, e.subtask) for e in episodes_of_up(
+        procs, endpoint, "--run-dir", str(run_dir), "--workers", "2", "--envs-per-worker", "4", "--frames", "3000",
+        "--curriculum", "manual", "--trajectory", "B", "--pacing", "1000")]
 
     decisions = [json.loads(line) for line in (run_dir / DECISIONS_NAME).read_text().splitlines()]
     assert decisions and all(set(d) == DECISION_FIELDS and d["curriculum"] == "manual" for d in decisions)
