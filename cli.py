@@ -762,7 +762,7 @@ def sweep(
     out: Annotated[Path, typer.Option("--out", help="Folder of runs.jsonl, table.md, sweep.png, curves.md, curves.png and the settings' configs.")] = Path("results/sweep"),
     only: Annotated[Optional[list[str]], typer.Option("--only", help="Settings to run (repeatable; default all).")] = None,
     seed: Annotated[Optional[list[int]], typer.Option("--seed", help="Seeds to run (repeatable; default 0 .. [sweep] seeds - 1).")] = None,
-    within: Annotated[Optional[float], typer.Option("--within", help="Hours: a run that would end past them (the longest of its setting so far says, or of any setting for one not run yet) is left for the next command, exit status 1.")] = None,
+    within: Annotated[Optional[float], typer.Option("--within", help="Hours: a run that would end past them (its setting's pace so far says, or the slowest setting's for one not run yet) is left for the next command, exit status 1.")] = None,
 ) -> None:
     """Settings of tscl up compared by frames and seconds to held-out success (resumable: run it again to go on)."""
     import signal

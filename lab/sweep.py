@@ -19,8 +19,8 @@ options); a run already there with both hashes is not run again, so the same com
 a sweep, and a setting whose config or measurement changed is measured anew (the table shows
 the runs the file makes now; older ones stay in runs.jsonl).
 A run cut off mid-way is lost (it is measured again), so a sweep that spans sessions takes a
-time box (`within` hours): a run that the longest run of its setting and task so far (or of
-any setting, for one not yet run) says would not end in it is left for the next command.
+time box (`within` hours): a run that the pace of its setting's runs of the task so far (or of
+the slowest setting, for one not yet run) says would not end in it is left for the next command.
 After every run, `<out>/table.md` and `sweep.png` (frames and seconds to each threshold) and
 `curves.md` and `curves.png` (success at each evaluation, per setting) are rewritten.
 """
@@ -136,14 +136,14 @@ RUN_OVERHEAD_S = 60.0
 """What a run takes beyond its recorded seconds (to its last snapshot): start-up, the last evaluation."""
 
 
-def expected_seconds(records: list[dict], measure: str, sha: str) -> float | None:
-    """What a run of setting `sha` measured as `measure` (measure_sha) may take: the longest such run
-    so far (a run stops early once every threshold is passed, so the longest is the one that went to
-    the budget), or for a setting not yet run the longest of any setting; and the overhead; None
-    before any. Per setting, because settings differ by up to 3x in frames/s (the memory option)."""
-    measured = [r for r in records if r.get("measure") == measure]
-    seconds = [r["seconds"] for r in measured if r["sha"] == sha] or [r["seconds"] for r in measured]
-    return max(seconds) + RUN_OVERHEAD_S if seconds else None
+def expected_seconds(records: list[dict], measure: str, sha: str, max_frames: int) -> float | None:
+    """What a run of setting `sha` measured as `measure` (measure_sha) may take: its runs so far at
+    their pace to the whole budget (a run that passed every threshold stopped early; the next seed
+    may not), the slowest of them, or for a setting not yet run the slowest of any setting; and the
+    overhead; None before any. Per setting, because settings differ by up to 3x in frames/s."""
+    measured = [r for r in records if r.get("measure") == measure and r["frames"] > 0]
+    paces = [r["seconds"] / r["frames"] for r in measured if r["sha"] == sha] or [r["seconds"] / r["frames"] for r in measured]
+    return max(paces) * max_frames + RUN_OVERHEAD_S if paces else None
 
 
 WORK_NAME = "tmp"
@@ -188,7 +188,7 @@ def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds:
         failed = 0
         for i, (seed, task, s) in enumerate(todo):
             measure_key = measure_sha(bench, task)
-            expected = expected_seconds(done_runs(out), measure_key, s.sha)
+            expected = expected_seconds(done_runs(out), measure_key, s.sha, bench.max_frames)
             left = len(todo) - i
             if deadline is not None and expected is not None and clock() + expected > deadline:
                 log(f"not starting {s.name} {task} seed {seed}: a run may take {expected / 60:.0f} min, past the time box; "
@@ -292,12 +292,12 @@ CURVE_COLUMNS = 10
 
 def curves_markdown(per_setting: list[dict], bench: BenchLearnConfig) -> str:
     """curves.md: per subtask, each setting's mean held-out success over its seeds at evenly spaced
-    evaluations; "(n)" where only n seeds' runs got there."""
+    evaluations; each seed's, in seed order, where some of its runs had stopped."""
     from lab.plots import _short_frames
 
     text = [f"Held-out success (sampled policy, {bench.episodes} episodes an evaluation), mean over the seeds "
-            "of each setting; (n): only n seeds' runs went that far (a run stops once it has passed every "
-            "threshold).", ""]
+            "of each setting; where a run had stopped (once it has passed every threshold), each seed's in seed "
+            "order, the stopped ones as \"stopped\" (a mean of the others would look like a fall).", ""]
     for subtask in dict.fromkeys(c["subtask"] for c in per_setting):
         mine = [c for c in per_setting if c["subtask"] == subtask]
         frames = sorted({f for c in mine for p in c["points"] for f in p})
@@ -308,9 +308,11 @@ def curves_markdown(per_setting: list[dict], bench: BenchLearnConfig) -> str:
         for c in mine:
             cells = []
             for f in shown:
-                got = [p[f] for p in c["points"] if f in p]
-                fewer = "" if len(got) == len(c["points"]) else f" ({len(got)})"
-                cells.append(f"{sum(got) / len(got):.1%}{fewer}" if got else "-")
+                got = [p.get(f) for p in c["points"]]
+                if None not in got:
+                    cells.append(f"{sum(got) / len(got):.1%}")
+                else:
+                    cells.append(" / ".join("stopped" if g is None else f"{g:.1%}" for g in got))
             text.append(f"| {c['setting']} | {len(c['seeds'])} | " + " | ".join(cells) + " |")
         text.append("")
     return "\n".join(text)

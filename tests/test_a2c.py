@@ -208,6 +208,18 @@ def test_update_rewards_raise_taken_action(use_vtrace, use_memory):
     assert stats["charts/entropy"] == pytest.approx(math.log(5), abs=0.05)  # starts near uniform
 
 
+@pytest.mark.parametrize("use_vtrace", [False, True])
+def test_update_trains_on_the_configs_lambda(use_vtrace):
+    # The value loss is measured against the targets before the step: lambda changes them in
+    # every mode (V-trace's traces too), on the same model and rollout.
+    def value_loss(lam):
+        model, cfg = make_model(), A2CConfig(gae_lambda=lam)
+        return update(model, make_optimizer(model.parameters(), cfg), make_rollout(), cfg, vtrace=use_vtrace)["losses/value"]
+
+    assert value_loss(1.0) != pytest.approx(value_loss(0.5), rel=1e-3)
+    assert value_loss(0.5) == pytest.approx(value_loss(0.5), rel=1e-6)
+
+
 def test_update_vtrace_rho_stats():
     model = make_model()
     cfg = A2CConfig()

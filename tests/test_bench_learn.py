@@ -116,7 +116,7 @@ def test_a_sweep_leaves_a_run_that_would_not_fit_its_time_box(tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     done = json.dumps({"setting": "small", "sha": settings[0].sha, "measure": sweep.measure_sha(bench, "M1S1:1.0"),
-                       "subtask": "M1S1", "seed": 0, "seconds": 600.0})
+                       "subtask": "M1S1", "seed": 0, "seconds": 600.0, "frames": bench.max_frames})
     (out / "runs.jsonl").write_text(done + "\n" + '{"setting": "ad')  # and a line torn by a kill
     lines = []
     assert sweep.run(path, out, within=0.1, log=lines.append) == 1  # 6 minutes, and a run may take 11
@@ -129,14 +129,15 @@ def test_a_sweep_leaves_a_run_that_would_not_fit_its_time_box(tmp_path):
 
 def test_a_sweep_estimates_a_run_by_its_own_setting_first():
     # The memory option runs at a third of the frames/s: its first seed's run says what its second
-    # takes, and it must not make every other setting's run look as long.
-    runs = [{"setting": "base", "sha": "b", "measure": "m", "seconds": 500.0},
-            {"setting": "memory", "sha": "mem", "measure": "m", "seconds": 1500.0},
-            {"setting": "base", "sha": "b", "measure": "other", "seconds": 9000.0}]
-    assert sweep.expected_seconds(runs, "m", "b") == 500.0 + sweep.RUN_OVERHEAD_S
-    assert sweep.expected_seconds(runs, "m", "mem") == 1500.0 + sweep.RUN_OVERHEAD_S
-    assert sweep.expected_seconds(runs, "m", "new") == 1500.0 + sweep.RUN_OVERHEAD_S  # not run yet: the longest
-    assert sweep.expected_seconds(runs, "none", "b") is None
+    # takes, and it must not make every other setting's run look as long. A run that passed every
+    # threshold stopped early: the next seed may go to the budget, so a run's pace counts.
+    runs = [{"setting": "base", "sha": "b", "measure": "m", "seconds": 250.0, "frames": 500_000},  # stopped at half
+            {"setting": "memory", "sha": "mem", "measure": "m", "seconds": 1500.0, "frames": 1_000_000},
+            {"setting": "base", "sha": "b", "measure": "other", "seconds": 9000.0, "frames": 1_000_000}]
+    assert sweep.expected_seconds(runs, "m", "b", 1_000_000) == 500.0 + sweep.RUN_OVERHEAD_S
+    assert sweep.expected_seconds(runs, "m", "mem", 1_000_000) == 1500.0 + sweep.RUN_OVERHEAD_S
+    assert sweep.expected_seconds(runs, "m", "new", 1_000_000) == 1500.0 + sweep.RUN_OVERHEAD_S  # not run yet: the slowest
+    assert sweep.expected_seconds(runs, "none", "b", 1_000_000) is None
 
 
 @pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[1] / "lab" / "sweeps").glob("*.toml")),
@@ -220,7 +221,7 @@ def test_sweep_curves_put_each_evaluation_on_its_point_and_mark_stopped_runs():
     assert lines == [{"setting": "a", "subtask": "M1S1", "seeds": [0, 1],
                       "points": [{100_000: 0.1, 200_000: 0.2, 300_000: 0.4}, {100_000: 0.3, 200_000: 0.6}]}]
     text = sweep.curves_markdown(lines, bench)
-    assert "| setting | seeds | 100K | 200K | 300K |" in text and "| a | 2 | 20.0% | 40.0% | 40.0% (1) |" in text
+    assert "| setting | seeds | 100K | 200K | 300K |" in text and "| a | 2 | 20.0% | 40.0% | 40.0% / stopped |" in text
     long = [{"setting": "a", "subtask": "M1S1", "seeds": [0], "points": [{k * 100_000: k / 100 for k in range(1, 26)}]}]
     header = next(line for line in sweep.curves_markdown(long, bench).splitlines() if line.startswith("| setting"))
     assert header == "| setting | seeds | 100K | 400K | 700K | 1M | 1.3M | 1.6M | 1.9M | 2.2M | 2.5M |"  # ends at the last
