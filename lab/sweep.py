@@ -100,7 +100,8 @@ def load_sweep(path: str | Path) -> tuple[BenchLearnConfig, list[Setting], dict]
 
 def _check_setting(s: Setting) -> None:
     """Build the services' configs from the setting's tables, as `tscl up` will: a misspelt key
-    fails here, not at the setting's first run, hours into the sweep."""
+    fails here, not at the setting's first run, hours into the sweep. Through a TOML file, as
+    the run gets them (`configs/<setting>.toml`), so the round trip is checked too."""
     import tempfile
 
     from cli import check_config
