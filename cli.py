@@ -524,6 +524,10 @@ def up(
 
         up_service.check_tables(load_toml(config))
         DEFAULT_GRID.get(cfgs["up"].subtask)
+        if cfgs["up"].resume:
+            from common.training import check_resume
+
+            check_resume(cfgs["up"].folder, cfgs["learner"].model)
     from common.lifecycle import setup_process
 
     stop = setup_process("up", threads=1)
@@ -658,7 +662,11 @@ def evaluate(
     device: Annotated[str, typer.Option("--device", help="torch device for inference: cpu, cuda, ...")] = "cpu",
     config: ConfigOpt = None,
 ):
-    """Success rate, mean return and length of a checkpoint on held-out layouts, per subtask and policy."""
+    """Success rate, mean return and length of a checkpoint on held-out layouts, per subtask and policy.
+
+    A checkpoint holds its model's options ([model]); --config's [model] is read only for one
+    written without them (before tscl kept them).
+    """
     import json
     import time
 
@@ -691,7 +699,7 @@ def evaluate(
     results: dict[str, dict] = {}
     for mode in ("greedy", "sample") if policy == "both" else (policy,):
         for s in subtasks:
-            pol = Policy(model_cfg, greedy=mode == "greedy", device=device)  # fresh: the same draws on every subtask
+            pol = Policy(model.cfg, greedy=mode == "greedy", device=device)  # fresh: the same draws on every subtask
             pol.model = model
             results.setdefault(s, {})[mode] = run_eval(pol, s, episodes)
     report = {"checkpoint": str(checkpoint), "version": version, "frames": frames, "results": results,

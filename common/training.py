@@ -13,6 +13,7 @@ from pathlib import Path
 import torch
 
 from common import a2c, checkpoint, messages
+from common.config import build, to_dict
 from common.model import ACModel, ModelConfig, parameters_to_arrays, resolve_device
 from common.rollout import Rollout
 
@@ -61,6 +62,7 @@ class Trainer:
         path = Path(run_dir) / CHECKPOINT_NAME
         checkpoint.save_torch(path, {
             "model": self.model.state_dict(),
+            "model_config": to_dict(self.model_cfg),
             "optimizer": self.optimizer.state_dict(),
             "version": self.version,
             "frames": self.frames,
@@ -73,29 +75,60 @@ class Trainer:
         return save_snapshot(Path(run_dir) / SNAPSHOT_DIR, self.model, self.version, self.frames)
 
     def load(self, path: Path) -> None:
-        state = checkpoint.load_torch(path)
+        state, saved = read_checkpoint(path)
+        check_model(path, self.model_cfg, saved)
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.version, self.frames, self.updates = int(state["version"]), int(state["frames"]), int(state["updates"])
 
 
-def save_snapshot(folder: Path, model: torch.nn.Module, version: int, frames: int) -> Path:
+def read_checkpoint(path: str | Path) -> tuple[dict, ModelConfig | None]:
+    """A checkpoint's contents and the model options it keeps (None in one written before they were
+    kept); ValueError if the file is not a checkpoint."""
+    try:
+        state = checkpoint.load_torch(path)
+        state["model"], int(state["version"]), int(state["frames"])
+        saved = build(ModelConfig, state["model_config"], "model") if "model_config" in state else None
+    except Exception as exc:  # torch raises a different kind for each way a file is not a checkpoint
+        detail = " ".join(str(exc).split())[:200]
+        raise ValueError(f"{path} is not a checkpoint of tscl's learner ({type(exc).__name__}: {detail})") from None
+    return state, saved
+
+
+def check_model(path: str | Path, model_cfg: ModelConfig, saved: ModelConfig | None) -> None:
+    """ValueError naming the options that differ if the checkpoint at `path` keeps `saved`, another
+    model than `model_cfg`; one written before checkpoints kept their options is left to load_state_dict."""
+    if saved is None:
+        return
+    ours, theirs = to_dict(model_cfg), to_dict(saved)
+    differ = [f"{key} = {theirs[key]!r} there, {value!r} here" for key, value in ours.items() if theirs[key] != value]
+    if differ:
+        raise ValueError(f"{path} holds another model than the [model] config gives ({'; '.join(differ)}): resume "
+                         f"with the run's [model] table (its config.json), or start a new run folder")
+
+
+def check_resume(run_dir: str | Path, model_cfg: ModelConfig) -> None:
+    """Before resuming a run: its checkpoint, if any, must hold the model the config gives, or the
+    learner would fail at every restart (ValueError naming the options that differ)."""
+    path = Path(run_dir) / CHECKPOINT_NAME
+    if path.is_file():
+        check_model(path, model_cfg, read_checkpoint(path)[1])
+
+
+def save_snapshot(folder: Path, model: ACModel, version: int, frames: int) -> Path:
     """Write a model-only checkpoint named by its frames (what `load_model` reads), atomically."""
     path = Path(folder) / f"frames-{frames:012d}.pt"
-    checkpoint.save_torch(path, {"model": model.state_dict(), "version": version, "frames": frames, "time": time.time()})
+    checkpoint.save_torch(path, {"model": model.state_dict(), "model_config": to_dict(model.cfg), "version": version,
+                                 "frames": frames, "time": time.time()})
     return path
 
 
 def load_model(path: str | Path, model_cfg: ModelConfig) -> tuple[ACModel, int, int]:
     """(model, version, frames) from a checkpoint, for evaluation; ValueError if it is not one, or
-    holds another model."""
-    try:
-        state = checkpoint.load_torch(path)
-        state["model"], int(state["version"]), int(state["frames"])
-    except Exception as exc:  # torch raises a different kind for each way a file is not a checkpoint
-        detail = " ".join(str(exc).split())[:200]
-        raise ValueError(f"{path} is not a checkpoint of tscl's learner ({type(exc).__name__}: {detail})") from None
-    model = ACModel(model_cfg)
+    holds another model. The checkpoint's own [model] options are used where it has them;
+    `model_cfg` is for checkpoints written before they were saved."""
+    state, saved = read_checkpoint(path)
+    model = ACModel(saved if saved is not None else model_cfg)
     try:
         model.load_state_dict(state["model"])
     except RuntimeError as exc:

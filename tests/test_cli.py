@@ -149,10 +149,13 @@ def test_help_shows_square_brackets_as_written(cmd, shown):
 def test_evaluating_a_checkpoint_of_another_model_names_the_config(tmp_path):
     import json
 
+    from common.checkpoint import save_torch
     from common.model import ACModel, ModelConfig
-    from common.training import save_snapshot
 
-    path = save_snapshot(tmp_path, ACModel(ModelConfig(use_memory=True, memory_size=16)), version=3, frames=100)
+    # A checkpoint written before checkpoints kept their model's options: --config says the model.
+    path = tmp_path / "old.pt"
+    save_torch(path, {"model": ACModel(ModelConfig(use_memory=True, memory_size=16)).state_dict(), "version": 3,
+                      "frames": 100})
     result = run(["evaluate", str(path), "--episodes", "1"])
     assert result.exit_code == 2 and "holds another model than the [model] config given" in result.output, result.output
     assert "memory_rnn" in result.output and "Traceback" not in result.output
@@ -162,3 +165,46 @@ def test_evaluating_a_checkpoint_of_another_model_names_the_config(tmp_path):
     assert result.exit_code == 0, result.output
     report = json.loads(result.output.strip().splitlines()[-1])
     assert report["frames"] == 100 and report["results"]["M1S1"]["sample"]["episodes"] == 1
+
+
+def test_a_checkpoint_says_its_model(tmp_path):
+    import json
+
+    from common.a2c import A2CConfig
+    from common.model import ACModel, ModelConfig
+    from common.training import Trainer, save_snapshot
+
+    cfg = ModelConfig(film=True, use_memory=True, memory_size=16)
+    snapshot = save_snapshot(tmp_path / "snapshots", ACModel(cfg), version=3, frames=100)
+    learners = Trainer(cfg, A2CConfig()).save(tmp_path)
+    for path in (snapshot, learners):
+        result = run(["evaluate", str(path), "--episodes", "1", "--subtask", "M1S1", "--json"])  # no --config
+        assert result.exit_code == 0, result.output
+        assert json.loads(result.output.strip().splitlines()[-1])["results"]["M1S1"]["greedy"]["episodes"] == 1
+
+
+def test_a_checkpoint_with_a_bad_model_config_is_refused(tmp_path):
+    from common.checkpoint import save_torch
+    from common.model import ACModel, ModelConfig
+
+    path = tmp_path / "bad.pt"
+    save_torch(path, {"model": ACModel(ModelConfig()).state_dict(), "model_config": {"film": "yes"}, "version": 0,
+                      "frames": 0})
+    result = run(["evaluate", str(path), "--episodes", "1"])
+    assert result.exit_code == 2 and "is not a checkpoint of tscl's learner" in result.output, result.output
+    assert "model.film" in result.output and "Traceback" not in result.output
+
+
+def test_resuming_with_another_model_is_refused_before_anything_starts(tmp_path):
+    from common.a2c import A2CConfig
+    from common.model import ModelConfig
+    from common.training import Trainer
+
+    path = Trainer(ModelConfig(film=True), A2CConfig()).save(tmp_path)
+    before = path.read_bytes()
+    result = run(["up", "--run-dir", str(tmp_path), "--resume", "--frames", "1000"])  # the default model
+    assert result.exit_code == 2, result.output
+    assert "holds another model than the [model] config gives (film = True there, False here)" in result.output
+    assert path.read_bytes() == before and not (tmp_path / "logs").exists()  # nothing started, nothing touched
+    with pytest.raises(ValueError, match="film = True there, False here"):
+        Trainer(ModelConfig(), A2CConfig()).load(path)  # what a standalone `tscl learner --resume` meets
