@@ -656,7 +656,7 @@ def evaluate(
     checkpoint: Annotated[Path, typer.Argument(help="A checkpoint.pt written by the learner.")],
     subtask: Annotated[Optional[list[str]], typer.Option("--subtask", help="Subtask id to evaluate on (repeatable; all: every subtask).")] = None,
     episodes: Annotated[int, typer.Option("--episodes", min=1, max=100_000, help="Episodes per subtask and policy (seeds from the evaluation range).")] = 200,
-    policy: Annotated[str, typer.Option("--policy", help="greedy, sample or both.")] = "both",
+    policy: Annotated[str, typer.Option("--policy", help="greedy, sample (or sampled) or both.")] = "both",
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
     out: Annotated[Optional[Path], typer.Option("--out", help="Also write the JSON report to this file (atomically).")] = None,
     device: Annotated[str, typer.Option("--device", help="torch device for inference: cpu, cuda, ...")] = "cpu",
@@ -676,6 +676,7 @@ def evaluate(
         subtasks = list(DEFAULT_GRID.ids) if subtask == ["all"] else (subtask or [DEFAULT_GRID.target])
         for s in subtasks:
             DEFAULT_GRID.get(s)
+        policy = {"sampled": "sample"}.get(policy, policy)  # the spelling of `tscl plot` and the README
         if policy not in ("greedy", "sample", "both"):
             raise ValueError(f"--policy must be greedy, sample or both, got {policy!r}")
         if not checkpoint.is_file():
@@ -835,12 +836,13 @@ def progress(
 @app.command()
 def plot(
     folder: Annotated[Path, typer.Argument(help="A folder written by tscl experiment (or one suite folder in it).")],
-    policy: Annotated[str, typer.Option("--policy", help="Policy of the segments figure and the table: sampled or greedy.")] = "sampled",
+    policy: Annotated[str, typer.Option("--policy", help="Policy of the segments figure and the table: sampled (or sample) or greedy.")] = "sampled",
 ):
     """Learning curves like the paper's figs. 4-7 and a results table (markdown) for each suite in FOLDER."""
     from lab import plots
 
     with _CliError():
+        policy = {"sample": "sampled"}.get(policy, policy)  # the spelling of `tscl evaluate`
         if policy not in ("sampled", "greedy"):
             raise ValueError(f"--policy must be sampled or greedy, got {policy!r}")
         if not folder.is_dir():

@@ -181,6 +181,9 @@ def test_a_checkpoint_says_its_model(tmp_path):
         result = run(["evaluate", str(path), "--episodes", "1", "--subtask", "M1S1", "--json"])  # no --config
         assert result.exit_code == 0, result.output
         assert json.loads(result.output.strip().splitlines()[-1])["results"]["M1S1"]["greedy"]["episodes"] == 1
+    result = run(["evaluate", str(snapshot), "--episodes", "1", "--subtask", "M1S1", "--json", "--policy", "sampled"])
+    assert result.exit_code == 0, result.output
+    assert list(json.loads(result.output.strip().splitlines()[-1])["results"]["M1S1"]) == ["sample"]
 
 
 def test_a_checkpoint_with_a_bad_model_config_is_refused(tmp_path):

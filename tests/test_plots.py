@@ -170,7 +170,7 @@ def test_tscl_plot_finds_every_suite_in_a_folder(tmp_path):
     assert result.exit_code == 0, result.output
     assert "trajectory_results.md" in result.output and "ordering_curves.png" in result.output
     assert (tmp_path / "ordering" / "ordering_segments.png").exists()
-    result = CliRunner().invoke(app, ["plot", str(tmp_path / "trajectory")])
+    result = CliRunner().invoke(app, ["plot", str(tmp_path / "trajectory"), "--policy", "sample"])
     assert result.exit_code == 0 and "ordering" not in result.output
 
 
