@@ -530,7 +530,7 @@ def up(
             check_resume(cfgs["up"].folder, cfgs["learner"].model)
     from common.lifecycle import setup_process
 
-    stop = setup_process("up", threads=1)
+    stop = setup_process("up", threads=1, stop_within=60.0)  # its children's stops, then a kill, come first
     with _CliError():
         teacher_cfg = cfgs["teacher"] if with_teacher else None
         raise typer.Exit(up_service.run(cfgs["up"], cfgs["learner"], cfgs["worker"], stop, teacher_cfg, cfgs["eval"]))

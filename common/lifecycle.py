@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import faulthandler
 import logging
 import os
 import signal
@@ -15,11 +16,19 @@ STOP_WITH_PARENT_ENV = "TSCL_STOP_WITH_PARENT"
 the child stops when the tool dies, as `tscl up`'s own children do."""
 
 
-def setup_process(name: str, threads: int = 1, level: int = logging.INFO) -> threading.Event:
+STOP_WITHIN_S = 30.0
+"""How long a service may take to stop after SIGTERM/SIGINT before it exits anyway."""
+
+
+def setup_process(name: str, threads: int = 1, level: int = logging.INFO,
+                  stop_within: float | None = STOP_WITHIN_S) -> threading.Event:
     """Configure logging, torch threads and malloc, and return an Event set by SIGTERM/SIGINT.
 
     Workers and the learner share two cores, so every process sets its torch thread count
-    deliberately instead of letting each one grab every core.
+    deliberately instead of letting each one grab every core. A process still running
+    `stop_within` seconds after the first signal writes every thread's stack to stderr (its
+    log) and exits with status 1 (None: no limit): a stop that hangs in a blocked call would
+    otherwise keep an orphan of a killed `tscl up` training for ever, with nobody to kill it.
     """
     import torch
 
@@ -38,6 +47,8 @@ def setup_process(name: str, threads: int = 1, level: int = logging.INFO) -> thr
 
     def on_signal(signum, _frame):
         logging.getLogger("tscl").info("%s: %s received, stopping", name, signal.Signals(signum).name)
+        if stop_within is not None and not stop.is_set():
+            faulthandler.dump_traceback_later(stop_within, exit=True, file=sys.stderr)
         stop.set()
 
     if threading.current_thread() is threading.main_thread():

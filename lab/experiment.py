@@ -641,7 +641,7 @@ def main(cfgs: list[ExperimentConfig], pace: Pace | None = None) -> int:
     from common.lifecycle import setup_process
 
     pace = pace or Pace(None)
-    stop = setup_process("experiment", threads=1)
+    stop = setup_process("experiment", threads=1, stop_within=None)  # waits for its runs' own stops
     if len(cfgs) > 1:
         log.info("campaign: %s, in this order", ", ".join(f"{c.suite} ({c.seeds} seed{'s' * (c.seeds != 1)})" for c in cfgs))
     status = 0

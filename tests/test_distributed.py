@@ -126,6 +126,11 @@ def test_the_services_of_a_killed_up_checkpoint_and_stop(procs, endpoint, tmp_pa
     assert len(children) >= 3, children  # the learner, two workers (and multiprocessing's resource tracker)
     up.send_signal(signal.SIGKILL)
     up.wait(10)
-    wait_for(lambda: not any(alive(c) for c in children), 60, what="every child of the killed tscl up to stop")
+    try:
+        wait_for(lambda: not any(alive(c) for c in children), 60, what="every child of the killed tscl up to stop")
+    except AssertionError as exc:  # say which, and what its log says last
+        left = [Path(f"/proc/{c}/cmdline").read_bytes().replace(b"\0", b" ")[-120:] for c in children if alive(c)]
+        logs = {p.name: p.read_text()[-1500:] for p in (run_dir / "logs").glob("*.log")}
+        raise AssertionError(f"{exc}: still running {left}; logs {logs}") from None
     assert "SIGTERM received, stopping" in (run_dir / "logs" / "learner.log").read_text()
     assert (run_dir / "checkpoint.pt").exists()

@@ -81,3 +81,37 @@ def test_up_restarts_a_crashed_worker(procs, endpoint, tmp_path):
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["restarts"] == 1
     assert "w0 exited with -9; restart 1" in procs.log(up)
+
+
+HANGS_ON_STOP = """
+import sys, threading, time
+from common.lifecycle import setup_process
+
+stop = setup_process("hangs", stop_within=float(sys.argv[1]))
+print("ready", flush=True)
+stop.wait()
+if sys.argv[2] == "hang":
+    threading.Event().wait()  # a stop that never ends, as a call blocked on a dead peer
+"""
+
+
+@pytest.mark.parametrize("how", ["hang", "stop"])
+def test_a_service_whose_stop_hangs_exits_anyway_and_says_where(tmp_path, how):
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    p = subprocess.Popen([sys.executable, "-c", HANGS_ON_STOP, "2", how], cwd=ROOT, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline() == "ready\n"
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=30)
+    finally:
+        p.kill()
+    assert "hangs: SIGTERM received, stopping" in err
+    if how == "hang":  # the stack of every thread, then status 1
+        assert p.returncode == 1 and "Timeout (0:00:02)!" in err and 'line 9 in <module>' in err, err
+    else:
+        assert p.returncode == 0 and "Timeout" not in err, err
