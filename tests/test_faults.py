@@ -84,7 +84,7 @@ def test_up_restarts_a_crashed_worker(procs, endpoint, tmp_path):
 
 
 HANGS_ON_STOP = """
-import sys, threading, time
+import sys, threading
 from common.lifecycle import setup_process
 
 stop = setup_process("hangs", stop_within=float(sys.argv[1]))
@@ -96,7 +96,7 @@ if sys.argv[2] == "hang":
 
 
 @pytest.mark.parametrize("how", ["hang", "stop"])
-def test_a_service_whose_stop_hangs_exits_anyway_and_says_where(tmp_path, how):
+def test_a_service_whose_stop_hangs_exits_anyway_and_says_where(how):
     import subprocess
     import sys
 
@@ -107,7 +107,7 @@ def test_a_service_whose_stop_hangs_exits_anyway_and_says_where(tmp_path, how):
     try:
         assert p.stdout.readline() == "ready\n"
         p.send_signal(signal.SIGTERM)
-        out, err = p.communicate(timeout=30)
+        _, err = p.communicate(timeout=30)
     finally:
         p.kill()
     assert "hangs: SIGTERM received, stopping" in err
