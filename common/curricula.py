@@ -11,6 +11,7 @@ pacing and the teacher-to-target handover), so both hold with any number of work
 
 from __future__ import annotations
 
+import itertools
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
@@ -23,6 +24,24 @@ from common import bandits
 
 NAMES = ("target", "manual", "online", "window", "sampling", "naive", "uniform")
 ORDERINGS = ("regular", "anti", "random")
+RANDOM_ORDERS_SEED = 20261218
+"""Seed of the one shuffle that lists the random orderings; a run's seed indexes the list."""
+
+
+def random_order(n: int, seed: int) -> tuple[int, ...]:
+    """The random ordering of a trajectory of `n` subtasks for run seed `seed`, as indices.
+
+    Every permutation of range(n) except the regular (identity) and anti (reversed) ones,
+    shuffled once with RANDOM_ORDERS_SEED; seed k takes the k-th (modulo their number), so
+    seeds 0..n!-3 each get an order of their own, none of them regular or anti. (A permutation
+    drawn from each seed's own generator repeats: seeds 0 and 2 drew the same order of five.)
+    """
+    if not 3 <= n <= 8:
+        raise ValueError(f"ordering: random needs a trajectory of 3 to 8 subtasks, got {n}")
+    identity, reverse = tuple(range(n)), tuple(range(n - 1, -1, -1))
+    orders = [p for p in itertools.permutations(range(n)) if p not in (identity, reverse)]
+    shuffled = np.random.default_rng(RANDOM_ORDERS_SEED).permutation(len(orders))
+    return orders[int(shuffled[seed % len(orders)])]
 
 
 @dataclass(frozen=True)
@@ -452,8 +471,7 @@ def make_curriculum(
         elif cfg.ordering == "anti":
             order = traj[::-1]
         else:
-            # A generator of its own: the order is a function of the seed alone.
-            order = tuple(traj[i] for i in np.random.default_rng(cfg.seed).permutation(len(traj)))
+            order = tuple(traj[i] for i in random_order(len(traj), cfg.seed))
         return ManualCurriculum(cfg, subtasks=subtasks, target=target, order=order)
     return _BANDITS[cfg.name](cfg, subtasks=subtasks, target=target, arms=arms)
 

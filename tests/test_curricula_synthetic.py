@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import replace
 
 import numpy as np
@@ -189,7 +190,18 @@ def test_manual_random_is_a_seeded_permutation():
         assert sorted(order) == sorted(TRAJ["A"])
         assert schedule(make(name="manual", trajectory="A", ordering="random", seed=seed), boundaries(300_000)) == got
         orders[seed] = order
-    assert len(set(orders.values())) > 1  # the seed matters
+    assert len(set(orders.values())) == len(orders)  # each seed its own order
+    assert tuple(TRAJ["A"]) not in orders.values() and tuple(TRAJ["A"][::-1]) not in orders.values()
+
+
+def test_random_order_lists_every_other_permutation_once():
+    from common.curricula import random_order
+
+    orders = [random_order(4, seed) for seed in range(22)]
+    assert len(set(orders)) == 22 and set(orders) | {(0, 1, 2, 3), (3, 2, 1, 0)} == set(itertools.permutations(range(4)))
+    assert random_order(4, 22) == orders[0]  # beyond the list, it wraps round
+    with pytest.raises(ValueError, match="3 to 8 subtasks"):
+        random_order(2, 0)
 
 
 @pytest.mark.parametrize("name", ["online", "window", "sampling", "naive", "uniform", "manual"])
