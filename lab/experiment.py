@@ -62,6 +62,7 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from common.runlog import whole_lines
+from lab import analysis_plan
 
 log = logging.getLogger("tscl.experiment")
 
@@ -343,8 +344,25 @@ def run_record(spec: RunSpec, options: dict) -> dict:
             "options": options}
 
 
-SAME_RUN_KEYS = ("seed", "frames", "eval_every", "curriculum", "options")
+SAME_RUN_KEYS = ("seed", "frames", "eval_every", "curriculum", "segments", "options")
 """experiment.json fields on which two runs must agree to be the same run."""
+EVALUATION_ONLY = ("eval_episodes",)
+"""Options that change how a run is evaluated, not how it trains: a finished run keeps its own."""
+
+
+def training_differences(a: dict, b: dict) -> list[str]:
+    """The SAME_RUN_KEYS on which two experiment.json records differ (evaluation-only options aside)."""
+    def training(r: dict) -> dict:
+        options = {k: v for k, v in (r.get("options") or {}).items() if k not in EVALUATION_ONLY}
+        return json.loads(json.dumps({**{k: r.get(k) for k in SAME_RUN_KEYS}, "options": options}))  # tuples as read back
+
+    ta, tb = training(a), training(b)
+    return [k for k in SAME_RUN_KEYS if ta[k] != tb[k]]
+
+
+def same_training(a: dict, b: dict) -> bool:
+    """Whether two experiment.json records train the same run (they may differ in episodes per evaluation)."""
+    return not training_differences(a, b)
 NOT_COPIED = ("checkpoint.pt*", "tb", SPEC_NAME)
 """Not copied with a run's results (with the evaluator's pending weights): big or rewritten."""
 
@@ -360,18 +378,20 @@ def equivalent_run(out: Path, record: dict, exclude: Path, final_episodes: int) 
             other = json.loads(path.read_text())
         except (OSError, ValueError):
             continue
-        if (isinstance(other, dict) and all(other.get(k) == record[k] for k in SAME_RUN_KEYS)
+        if (isinstance(other, dict) and same_training(other, record)
                 and finished(path.parent, record["frames"]) and final_evaluated(path.parent, final_episodes)):
             return path.parent
     return None
 
 
 def copy_run(source: Path, run_dir: Path, record: dict) -> None:
-    """Copy a finished run's results (not its checkpoint) into run_dir, noting the source."""
+    """Copy a finished run's results (not its checkpoint) into run_dir, noting the source; the
+    copy's record keeps the source's options (how it was evaluated)."""
     from services.evaluator import PENDING_DIR
 
     shutil.copytree(source, run_dir, ignore=shutil.ignore_patterns(*NOT_COPIED, PENDING_DIR), dirs_exist_ok=True)
-    copied = {**record, "copied_from": os.path.relpath(source, run_dir.parent.parent)}
+    options = json.loads((source / SPEC_NAME).read_text()).get("options", record["options"])
+    copied = {**record, "options": options, "copied_from": os.path.relpath(source, run_dir.parent.parent)}
     (run_dir / SPEC_NAME).write_text(json.dumps(copied, indent=1))
 
 
@@ -387,12 +407,19 @@ def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> dict[str, dic
         runs = {r["id"]: r for r in json.loads(manifest_path.read_text()).get("runs", [])}
     records = {}
     for spec in specs:
-        run = records[spec.id] = runs[spec.id] = run_record(spec, options)
+        run = records[spec.id] = run_record(spec, options)
         (suite_dir / spec.id).mkdir(exist_ok=True)
         spec_path = suite_dir / spec.id / SPEC_NAME
         earlier = json.loads(spec_path.read_text()) if spec_path.exists() else {}
-        if "copied_from" in earlier:  # keep where a copied run came from
+        if earlier and finished(suite_dir / spec.id, spec.frames):
+            differ = training_differences(earlier, run)
+            if differ:
+                raise ValueError(f"{suite_dir / spec.id} is a finished run trained otherwise ({', '.join(differ)} "
+                                 "differ from this command's): move it away to train it again")
+            run = earlier  # how it was run, evaluation included
+        elif "copied_from" in earlier:  # keep where a copied run came from
             run = {**run, "copied_from": earlier["copied_from"]}
+        runs[spec.id] = run
         spec_path.write_text(json.dumps(run, indent=1))
     conds = conditions(cfg.suite, cfg.scale)
     manifest_path.write_text(json.dumps({
@@ -495,6 +522,32 @@ def _start(args: list[str], log_path: Path) -> subprocess.Popen:
                                 env=dict(os.environ, PYTHONUNBUFFERED="1", **{STOP_WITH_PARENT_ENV: "1"}))
 
 
+def ensure_analysis_plan(cfg: ExperimentConfig, specs: list[RunSpec]) -> None:
+    """Write the suite's analysis plan before its first run where it has none (naming the runs
+    already finished, if any), and note in its ledger every run that has finished."""
+    done = [s.id for s in specs if finished(cfg.suite_dir / s.id, s.frames)
+            and final_evaluated(cfg.suite_dir / s.id, cfg.final_episodes)]
+    current = analysis_plan.read_plan(cfg.suite_dir)
+    if current is None:
+        from services.up import UpConfig
+
+        episodes = cfg.eval_episodes or UpConfig.eval_episodes
+        current = analysis_plan.default_plan(
+            cfg.suite, [c.name for c in conditions(cfg.suite, cfg.scale)], list(range(cfg.first_seed + cfg.seeds)),
+            episodes_per_point=episodes, final_episodes=cfg.final_episodes, seen_before=tuple(done))
+        log.info("wrote %s%s", analysis_plan.write_plan(cfg.suite_dir, current),
+                 f" (after {len(done)} runs had finished: it names them)" if done else "")
+    beyond = sorted({s.seed for s in specs} - set(current.seeds))
+    if beyond:
+        log.warning("seeds %s are not in %s's seeds: their runs are in no planned test", beyond, analysis_plan.PLAN_NAME)
+    for rid in done:
+        analysis_plan.record_finished(cfg.suite_dir, rid)
+    changed = analysis_plan.changed_after(cfg.suite_dir)
+    if changed:
+        log.warning("%s changed after %d runs had finished (%s): its analysis is exploratory",
+                    analysis_plan.PLAN_NAME, len(changed), ", ".join(changed[:5]))
+
+
 def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) -> int:
     """Run (or resume) every run of the suite, `jobs` at a time, and evaluate each final checkpoint;
     0 when all are done, 1 otherwise (stopped, failed runs, or runs left out of the time box)."""
@@ -504,6 +557,7 @@ def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) 
 
     specs = plan(cfg.suite, scale=cfg.scale, seeds=cfg.seeds, first_seed=cfg.first_seed, only=cfg.only)
     records = write_manifest(cfg, specs)
+    ensure_analysis_plan(cfg, specs)
     todo = [s for s in specs if not finished(cfg.suite_dir / s.id, s.frames)]
     if cfg.reuse:
         for spec in list(todo):
@@ -513,6 +567,7 @@ def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) 
             source = equivalent_run(Path(cfg.out), records[spec.id], run_dir, cfg.final_episodes)
             if source is not None:
                 copy_run(source, run_dir, records[spec.id])
+                analysis_plan.record_finished(cfg.suite_dir, spec.id)
                 todo.remove(spec)
                 log.info("%s is the same run as %s: copied its results", spec.id, source)
     finals = [s.id for s in specs if s not in todo and not final_evaluated(cfg.suite_dir / s.id, cfg.final_episodes)]
@@ -565,7 +620,9 @@ def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) 
                 pace.finish(rid, frames_so_far(cfg.suite_dir / rid))
                 if finished(cfg.suite_dir / rid, spec.frames):
                     log.info("finished %s in %.0f s", rid, time.monotonic() - t0)
-                    if not final_evaluated(cfg.suite_dir / rid, cfg.final_episodes):
+                    if final_evaluated(cfg.suite_dir / rid, cfg.final_episodes):
+                        analysis_plan.record_finished(cfg.suite_dir, rid)
+                    else:
                         finals.append(rid)
                 else:
                     failed.append(rid)
@@ -574,6 +631,7 @@ def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) 
                 rid, proc, t0 = evaluating
                 evaluating = None
                 if final_evaluated(cfg.suite_dir / rid, cfg.final_episodes):
+                    analysis_plan.record_finished(cfg.suite_dir, rid)
                     cpu = json.loads((cfg.suite_dir / rid / FINAL_NAME).read_text()).get("cpu_s")
                     log.info("final evaluation of %s done in %.0f s (%s CPU-s)", rid, time.monotonic() - t0, cpu)
                 else:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import signal
 import threading
@@ -10,6 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cli import app
+from lab import analysis_plan
 from lab import experiment as ex
 from tests.conftest import alive, children_of, wait_for
 
@@ -93,9 +95,12 @@ def test_manual_schedules_give_segments_and_the_handover():
     assert teacher["online"].schedule() == (None, 2_000_000)
 
 
-def test_random_ordering_depends_on_the_seed():
-    orders = {tuple(s for _, _, s in spec.schedule()[0][:5]) for spec in ex.plan("ordering", seeds=6, only=("random",))}
-    assert all(sorted(o) == sorted(B) for o in orders) and len(orders) > 1
+def test_every_seed_of_the_random_ordering_has_an_order_of_its_own():
+    orders = [tuple(s for _, _, s in spec.schedule()[0][:5]) for spec in ex.plan("ordering", seeds=20, only=("random",))]
+    assert all(sorted(o) == sorted(B) for o in orders)
+    assert len(set(orders)) == len(orders)  # seeds 0 and 2 once drew the same permutation
+    assert tuple(B) not in orders and tuple(B[::-1]) not in orders  # neither regular nor anti
+    assert orders[0] == tuple(s for _, _, s in ex.plan("ordering", seeds=1, only=("random",))[0].schedule()[0][:5])
 
 
 def test_up_args_carry_the_run_config(tmp_path):
@@ -199,6 +204,24 @@ def test_runs_shared_by_suites_are_copied_not_trained_again(tmp_path):
     # Re-writing the manifest keeps where the copy came from.
     ex.write_manifest(order, ex.plan("ordering", scale=0.01, seeds=1, only=("regular",)))
     assert json.loads((regular / "experiment.json").read_text())["copied_from"] == "trajectory/B-s0"
+    # The ledger of the suite's analysis plan has both, under the plan written before them.
+    assert {e["run"] for e in analysis_plan.ledger(tmp_path / "ordering")} == {"baseline-s0", "regular-s0"}
+    assert analysis_plan.read_plan(tmp_path / "ordering").seen_before == ()
+
+
+def test_a_finished_run_keeps_its_record_and_one_trained_otherwise_is_refused(tmp_path):
+    cfg = ex.ExperimentConfig(suite="ordering", out=str(tmp_path), scale=0.01, seeds=1, eval_episodes=4, plot=False)
+    specs = ex.plan("ordering", scale=0.01, seeds=1)
+    for spec in specs:
+        _fake_finished(tmp_path / "ordering" / spec.id, ex.run_record(spec, cfg.run_options()))
+    more = dataclasses.replace(cfg, eval_episodes=8)  # a later command evaluates new runs on more episodes
+    ex.write_manifest(more, specs)
+    assert json.loads((tmp_path / "ordering" / "anti-s0" / "experiment.json").read_text())["options"]["eval_episodes"] == 4
+    random = tmp_path / "ordering" / "random-s0" / "experiment.json"
+    record = json.loads(random.read_text())
+    random.write_text(json.dumps({**record, "segments": record["segments"][::-1]}))  # an order drawn otherwise
+    with pytest.raises(ValueError, match="random-s0 is a finished run trained otherwise \\(segments differ"):
+        ex.write_manifest(more, specs)
 
 
 def test_runs_differing_in_seed_frames_curriculum_or_options_are_not_the_same_run(tmp_path):
@@ -209,9 +232,15 @@ def test_runs_differing_in_seed_frames_curriculum_or_options_are_not_the_same_ru
     here = tmp_path / "ordering" / "regular-s0"
     assert ex.equivalent_run(tmp_path, record, tmp_path / "trajectory" / "B-s0", 500) is None  # not itself
     changed = [{**record, "seed": 1}, {**record, "frames": 60_000}, {**record, "curriculum": {**record["curriculum"], "ordering": "anti"}},
-               {**record, "options": {**record["options"], "eval_episodes": 8}}]
+               {**record, "options": {**record["options"], "workers": 3}},
+               {**record, "segments": record["segments"][::-1]}]
     assert all(ex.equivalent_run(tmp_path, r, here, 500) is None for r in changed)
     assert ex.equivalent_run(tmp_path, record, here, 500) == tmp_path / "trajectory" / "B-s0"
+    # Episodes per evaluation point change what is measured, not what is trained.
+    more_episodes = {**record, "options": {**record["options"], "eval_episodes": 8}}
+    assert ex.equivalent_run(tmp_path, more_episodes, here, 500) == tmp_path / "trajectory" / "B-s0"
+    ex.copy_run(tmp_path / "trajectory" / "B-s0", here, more_episodes)
+    assert json.loads((here / "experiment.json").read_text())["options"]["eval_episodes"] == 4  # as it was evaluated
     assert ex.equivalent_run(tmp_path, record, here, 100) is None  # its final evaluation is on 500 episodes
     write_eval_rows(tmp_path / "trajectory" / "B-s0", [0])  # not finished
     assert ex.equivalent_run(tmp_path, record, here, 500) is None
