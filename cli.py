@@ -725,7 +725,7 @@ def evaluate(
 
 
 # ---------------------------------------------------------------------------------------
-# experiments: experiment, plot
+# experiments: experiment, plan, findings, plot
 # ---------------------------------------------------------------------------------------
 
 
@@ -763,6 +763,34 @@ def experiment(
         pace = experiment_service.Pace(within, prior=progress_lab.finished_run_rates(out) if within else ())
     with _CliError():
         raise typer.Exit(experiment_service.main(cfgs, pace))
+
+
+@app.command("plan")
+def plan_cmd(
+    suite: Annotated[str, typer.Argument(help="trajectory, pacing, ordering or teacher.")],
+    out: Annotated[Path, typer.Option("--out", help="Folder of the suites; the plan goes to OUT/SUITE/analysis_plan.json.")] = Path("experiments"),
+    scale: Annotated[float, typer.Option("--scale", help="The suite's --scale (it names the pacing conditions).")] = 1.0,
+    seeds: Annotated[int, typer.Option("--seeds", min=1, help="Seeds 0 .. SEEDS-1 are analysed.")] = 5,
+    eval_episodes: Annotated[int, typer.Option("--eval-episodes", min=1, help="Episodes per evaluation point of the runs still to train.")] = 200,
+    final_episodes: Annotated[int, typer.Option("--final-episodes", min=0, help="Episodes per subtask and policy on final checkpoints.")] = 500,
+    retrospective: Annotated[bool, typer.Option("--retrospective", help="The plan is written after its data: say so in it.")] = False,
+    replace: Annotated[bool, typer.Option("--replace", help="Overwrite a plan under which no run has finished yet.")] = False,
+) -> None:
+    """Write a suite's analysis plan (metrics, tests, margin, Holm families, seeds) before its runs; tscl experiment then follows it."""
+    from lab import analysis_plan
+    from lab import experiment as experiment_lab
+
+    with _CliError():
+        specs = experiment_lab.plan(suite, scale=scale, seeds=seeds)
+        names = [c.name for c in experiment_lab.conditions(suite, scale)]
+        suite_dir = out / suite
+        seen = tuple(s.id for s in specs if experiment_lab.finished(suite_dir / s.id, s.frames))
+        written = analysis_plan.default_plan(suite, names, list(range(seeds)), episodes_per_point=eval_episodes,
+                                             final_episodes=final_episodes,
+                                             status="retrospective" if retrospective else "prospective", seen_before=seen)
+        path = analysis_plan.write_plan(suite_dir, written, replace=replace)
+    typer.echo(f"wrote {path} ({written.status}; {len(written.tests)} tests on {written.primary}, margin ±{written.margin}; "
+               f"{len(seen)} runs already finished{': ' + ', '.join(seen) if seen else ''})")
 
 
 @app.command()
@@ -831,6 +859,23 @@ def progress(
     typer.echo(f"throughput: {rate['fps']:,.0f} frames/s over {rate['training_s'] / 3600:.2f} h of training in the last "
                f"{hours:g} h ({rate['frames'] / 1e6:.1f}M frames)" +
                (f"; at that rate {eta_h:.1f} h to go" if eta_h is not None else ""))
+
+
+@app.command()
+def findings(
+    folder: Annotated[Path, typer.Argument(help="A folder written by tscl experiment (its suites, each with analysis_plan.json).")],
+) -> None:
+    """Every suite's verdicts as its analysis plan says, one table (also written to FOLDER/findings.md)."""
+    from lab import plots
+
+    with _CliError():
+        if not folder.is_dir():
+            raise FileNotFoundError(f"no such folder {folder}")
+        if not plots.suite_dirs(folder):
+            raise FileNotFoundError(f"no suite.json in {folder} or its subfolders: run tscl experiment first")
+        table = plots.findings_summary(folder)
+    (folder / "findings.md").write_text(table)
+    typer.echo(table)
 
 
 @app.command()

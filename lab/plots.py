@@ -15,7 +15,7 @@ it) and writes, next to suite.json:
 - `<suite>_results.md`: final success, AUC, frames to 25% and 50% success and the final
   checkpoint's success (final_eval.json, many more episodes) with 95% intervals, the
   differences from the baseline (Welch's t-test, paired by seed, Holm's correction; lab.stats),
-  the paper's findings tested one by one (lab.findings), the final checkpoint's success on every
+  the paper's findings judged by the suite's analysis plan (lab.findings), the final checkpoint's success on every
   subtask (what each curriculum learnt on the way) and, for teachers, their choices over time.
 
 The statistics are those of `lab.stats` and `lab.findings`; this module reads files and draws.
@@ -26,14 +26,15 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
 
 from common.runlog import whole_lines
-from lab import stats
+from lab import analysis_plan, stats
 from lab.experiment import FINAL_NAME
-from lab.findings import findings_markdown
+from lab.findings import findings_markdown, judge, side_name
 
 THRESHOLDS = (0.25, 0.5)
 SUBTASK_ORDER = ("M1S1", "M2S1", "M3S1", "M1S2", "M2S2", "M3S2", "M1S3", "M2S3", "M3S3")
@@ -119,7 +120,41 @@ def load_suite(suite_dir: Path) -> dict:
         teacher = any(is_teacher(c) for c in suite["conditions"] if c["name"] == r["condition"])
         r["decision_counts"] = decision_counts(suite_dir / r["id"], suite["budget"]) if teacher else None
         r["final_eval"] = read_final(suite_dir / r["id"])
+    suite["dir"] = str(suite_dir)
+    suite["plan"], suite["plan_header"] = suite_plan(suite_dir, suite)
     return suite
+
+
+def suite_plan(suite_dir: Path, suite: dict) -> tuple[analysis_plan.Plan, str]:
+    """The suite's analysis plan and a paragraph on how it stands; without one, the default plan, labelled exploratory."""
+    plan = analysis_plan.read_plan(suite_dir)
+    if plan is None:
+        seeds = sorted({r["seed"] for r in suite["runs"]})
+        episodes = next((r["options"]["eval_episodes"] for r in suite["runs"] if (r.get("options") or {}).get("eval_episodes")), 1)
+        plan = analysis_plan.default_plan(suite["suite"], [c["name"] for c in suite["conditions"]], seeds,
+                                          episodes_per_point=episodes, final_episodes=0, status="retrospective")
+        return plan, (f"**Exploratory**: this folder has no {analysis_plan.PLAN_NAME}; the project's default plan "
+                      "is applied after the data.")
+    seen = f"; {len(plan.seen_before)} runs had finished when it was written" if plan.seen_before else ""
+    header = (f"Plan: [{analysis_plan.PLAN_NAME}]({analysis_plan.PLAN_NAME}), {plan.status}, written {plan.written}{seen}; "
+              f"seeds {', '.join(map(str, plan.seeds))}; margin ±{plan.margin:g}.")
+    changed = analysis_plan.changed_after(suite_dir)
+    if changed:
+        return plan, header + (f" **Exploratory**: the plan changed after {len(changed)} runs had finished under it "
+                               f"({', '.join(changed[:5])}{', ...' if len(changed) > 5 else ''}); these are not the "
+                               "planned verdicts.")
+    return plan, header + f" Every run finished under it as it is now ({analysis_plan.LEDGER_NAME})."
+
+
+def plan_values(suite: dict) -> dict[str, dict[str, dict[int, float]]]:
+    """{metric: {condition: {seed: value}}} for the metrics a plan may name, from the finished runs."""
+    sampled, greedy = condition_metrics(suite, "sampled"), condition_metrics(suite, "greedy")
+
+    def by_seed(metrics: dict, key: str) -> dict[str, dict[int, float]]:
+        return {c: {int(s): float(v) for s, v in zip(m.get("seed", []), m.get(key, []))} for c, m in metrics.items()}
+
+    return {"auc": by_seed(sampled, "auc"), "checkpoint": by_seed(sampled, "checkpoint"),
+            "auc_greedy": by_seed(greedy, "auc"), "auc_late": by_seed(sampled, "auc_late")}
 
 
 def final_success(run: dict, subtask: str, policy: str) -> float:
@@ -131,7 +166,7 @@ def final_success(run: dict, subtask: str, policy: str) -> float:
 
 
 def run_metrics(frames, success, budget: int) -> dict[str, float]:
-    """Final success (at the budget), AUC over [0, budget] and frames to each threshold.
+    """Final success (at the budget), AUC over [0, budget] and over its last 40%, and frames to each threshold.
 
     A threshold never reached counts as the budget (a lower bound), flagged by `reached_*`.
     NaN where the run has not been evaluated up to its budget.
@@ -139,7 +174,8 @@ def run_metrics(frames, success, budget: int) -> dict[str, float]:
     frames, success = np.asarray(frames, float), np.asarray(success, float)
     complete = len(frames) > 0 and frames[0] <= 0 and frames[-1] >= budget
     out = {"final": float(stats.on_grid(frames, success, [budget])[0]) if complete else math.nan,
-           "auc": stats.auc(frames, success, 0, budget) if complete else math.nan}
+           "auc": stats.auc(frames, success, 0, budget) if complete else math.nan,
+           "auc_late": stats.auc(frames, success, analysis_plan.LATE_FROM * budget, budget) if complete else math.nan}
     for th in THRESHOLDS:
         f = stats.frames_to_threshold(frames, success, th)
         key = f"to{int(th * 100)}"
@@ -239,7 +275,8 @@ def results_markdown(suite: dict, policy: str = "sampled") -> str:
               "difference is taken seed by seed: mean difference [95% paired t interval], the paired t-test's "
               "two-sided p, Holm's correction over this table, and an exact sign test's p as a check that assumes "
               "nothing about the differences' distribution (with n seeds it cannot go below 2 / 2^n).", ""]
-    return "\n".join(lines + findings_markdown(suite, metrics) + _subtask_table(suite, policy, labels, planned)
+    findings = findings_markdown(suite["plan"], plan_values(suite), labels, suite["plan_header"])
+    return "\n".join(lines + findings + _subtask_table(suite, policy, labels, planned)
                      + _choices_table(suite, labels, planned))
 
 
@@ -490,6 +527,42 @@ def plot_suite(suite_dir: Path, policy: str = "sampled") -> list[Path]:
     table = suite_dir / f"{name}_results.md"
     table.write_text(results_markdown(suite, policy))
     return [p for p in written if p is not None] + [table]
+
+
+def plan_commit(suite_dir: Path) -> str | None:
+    """The short hash of the commit that added the suite's analysis plan (None outside git or before a commit)."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "log", "--diff-filter=A", "--format=%h", "--", analysis_plan.PLAN_NAME],
+                             cwd=suite_dir, capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    commits = out.stdout.split() if out.returncode == 0 else []
+    return commits[-1] if commits else None
+
+
+def findings_summary(folder: Path) -> str:
+    """One table of every suite's planned verdicts below `folder` (the README's findings table)."""
+    lines = ["| suite | test | the paper says | effect on the primary metric [95% CI], Holm p | verdict | plan |",
+             "|---|---|---|---|---|---|"]
+    from lab.experiment import SUITES
+
+    for suite in sorted((load_suite(d) for d in suite_dirs(folder)), key=lambda x: SUITES.index(x["suite"])):
+        suite_dir = Path(suite["dir"])
+        plan = suite["plan"]
+        labels = {c["name"]: c["label"] for c in suite["conditions"]}
+        exploratory = "Exploratory" in suite["plan_header"]
+        commit = plan_commit(suite_dir) or "not committed"
+        where = f"[{plan.status}, {commit}]({os.path.relpath(suite_dir / analysis_plan.PLAN_NAME, folder)})"
+        for r in judge(plan, plan_values(suite)[plan.primary]):
+            effects = "; ".join(
+                f"vs {side_name(c['than'], labels)}: {c['diff'].diff:+.3f} [{c['diff'].lo:+.3f}, {c['diff'].hi:+.3f}], "
+                f"p{stats.p_text(c['diff_holm'])}" if math.isfinite(c["diff"].p) else f"vs {side_name(c['than'], labels)}: n/a"
+                for c in r["comparisons"])
+            verdict = f"**{r['verdict']}**" + (" (exploratory)" if exploratory else "")
+            lines.append(f"| {suite['suite']} | {r['test'].name} | {r['test'].claim} | {effects} | {verdict} | {where} |")
+    return "\n".join(lines) + "\n"
 
 
 def suite_dirs(folder: Path) -> list[Path]:
