@@ -1,4 +1,4 @@
-"""Curricula of the teacher service (SPEC 5; paper 3.2-3.3; Matiisen et al., arXiv 1707.00183).
+"""Curricula of the teacher service (paper 3.2-3.3; Matiisen et al., arXiv 1707.00183).
 
 One small interface, `Curriculum`: `update` on every episode result, `next` when a worker asks
 what to run. Nothing here knows the transport; `services/teacher` moves results and decisions

@@ -1,4 +1,4 @@
-"""The household MiniGrid environment (SPEC section 2, paper section 2.1).
+"""The household MiniGrid environment (paper section 2.1).
 
 Layout. Rooms are rectangles whose width and height are drawn from the spatial level's
 range (6..9 by default) **walls included**, so a 6x6 room has 4x4 free cells inside. Rooms

@@ -1,4 +1,4 @@
-"""Wire messages (SPEC section 6): typed dataclasses with one msgpack encode/decode place.
+"""Wire messages (docs/protocol.md): typed dataclasses with one msgpack encode/decode place.
 
 Every payload is a msgpack map with `v` (SCHEMA_VERSION) and `kind`. Arrays travel as maps
 `{"dtype": str, "shape": [int, ...], "data": bytes}` (C order, little-endian); a weights

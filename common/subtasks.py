@@ -1,4 +1,4 @@
-"""The subtask grid (SPEC section 3): mission levels x spatial levels, and the trajectories.
+"""The subtask grid (paper fig. 3): mission levels x spatial levels, and the trajectories.
 
 A subtask id is a mission level name followed by a spatial level name ("M2S1"). The default
 grid lives in ``common/grids/default.toml``; ``load_grid`` reads any file of the same shape

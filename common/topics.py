@@ -1,4 +1,4 @@
-"""Key expressions (SPEC section 6). Every key string of the protocol is built here and nowhere else."""
+"""Key expressions (docs/architecture.md). Every key string of the protocol is built here and nowhere else."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The evaluator: learner weights in, held-out success and return out (SPEC 7; paper figs. 4-7).
+"""The evaluator: learner weights in, held-out success and return out (paper figs. 4-7).
 
 Wiring only: acting is `common.policy`, the episodes are `common.evaluation.evaluate` on the
 evaluation seed range (layouts never trained on). Each time the learner's frames pass the

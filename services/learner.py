@@ -1,4 +1,4 @@
-"""The learner: trajectories in, A2C updates, weights and metrics out (SPEC sections 4 and 6).
+"""The learner: trajectories in, A2C updates, weights and metrics out (docs/architecture.md).
 
 Wiring only: the maths lives in `common.a2c` behind `common.training.Trainer`.
 - sync: one rollout from every live worker at the current version per update (true A2C);

@@ -1,4 +1,4 @@
-"""The teacher: episode results in, subtask assignments and published decisions out (SPEC 5, 6).
+"""The teacher: episode results in, subtask assignments and published decisions out (docs/architecture.md).
 
 Wiring only: the curricula live in `common.curricula` and know nothing of zenoh. Each
 (worker, env slot) runs the subtask of its last assignment; when it has run the assigned
@@ -50,7 +50,7 @@ class TeacherConfig:
     """Longest time between state saves of episodes that made no decision (a decision is saved
     before it is published), and between retries of a save that failed."""
     grid_file: str | None = None
-    """TOML file with a custom subtask grid (default: SPEC section 3's)."""
+    """TOML file with a custom subtask grid (default: common/grids/default.toml)."""
     max_message_bytes: int = 64 * 1024
     """Larger episode and metrics payloads are refused before decoding."""
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)

@@ -50,7 +50,7 @@ class WorkerConfig:
     max_message_bytes: int = 16 * 2**20
     """Larger weights or assignment payloads are refused before decoding."""
     grid_file: str | None = None
-    """TOML file with a custom subtask grid (default: SPEC section 3's)."""
+    """TOML file with a custom subtask grid (default: common/grids/default.toml)."""
     zenoh: ZenohOptions = field(default_factory=ZenohOptions)
     model: ModelConfig = field(default_factory=ModelConfig)
 

@@ -1,4 +1,4 @@
-"""Properties of generated episodes over 500 seeds per spatial level (SPEC section 2).
+"""Properties of generated episodes over 500 seeds per spatial level (the environment of paper section 2.1).
 
 Each check reads the episode back from the env's grid and its reset info, independently of
 how the generator built it."""

@@ -1,4 +1,4 @@
-"""The subtask grid: the default of SPEC section 3, and loading other grids from TOML."""
+"""The subtask grid: the default grid (paper fig. 3), and loading other grids from TOML."""
 
 from __future__ import annotations
 
