@@ -15,7 +15,8 @@ import os
 from pathlib import Path
 from typing import Iterator
 
-LOCK_NAME = ".lock"
+from common import run_folder
+
 
 
 class FolderInUse(ValueError):
@@ -25,7 +26,7 @@ class FolderInUse(ValueError):
 def _try_lock(folder: Path, kind: str = "run folder", option: str = "--run-dir") -> int:
     """An open descriptor of the folder's lock file, locked; FolderInUse if another process holds it
     (naming the folder as `kind`, and `option`, the way to give another)."""
-    fd = os.open(Path(folder) / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    fd = os.open(Path(folder) / run_folder.LOCK, os.O_RDWR | os.O_CREAT, 0o644)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
@@ -51,7 +52,7 @@ def hold_folder(folder: str | Path, kind: str = "run folder", option: str = "--r
 
 def held_by_another(folder: str | Path) -> str | None:
     """The error text if another process holds `folder` now, else None (a folder that does not exist is free)."""
-    if not (Path(folder) / LOCK_NAME).exists():
+    if not (Path(folder) / run_folder.LOCK).exists():
         return None
     try:
         os.close(_try_lock(Path(folder)))

@@ -18,6 +18,7 @@ import os
 import time
 from pathlib import Path
 
+from common import run_folder
 from common.checkpoint import DiskFaults
 
 ROWS_KEPT = 10_000
@@ -117,7 +118,7 @@ class RunLog:
         for line in rows[len(rows) - behind:] if behind > 0 else []:
             self._pending.append((b"", self._csv_row(json.loads(line))))
         self._flush()
-        self._tb_dir = run_dir / "tb" if tensorboard else None
+        self._tb_dir = run_dir / run_folder.TENSORBOARD if tensorboard else None
         self._tb = None
         self._tb_every = tb_every
         self._tb_last = -float("inf")

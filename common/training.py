@@ -13,12 +13,11 @@ from pathlib import Path
 import torch
 
 from common import a2c, checkpoint, messages
+from common import run_folder
 from common.config import build, to_dict
 from common.model import ACModel, ModelConfig, parameters_to_arrays, resolve_device
 from common.rollout import Rollout
 
-CHECKPOINT_NAME = "checkpoint.pt"
-SNAPSHOT_DIR = "snapshots"
 
 
 class Trainer:
@@ -59,7 +58,7 @@ class Trainer:
         return all(math.isfinite(float(p.sum())) for p in self.model.parameters())
 
     def save(self, run_dir: Path) -> Path:
-        path = Path(run_dir) / CHECKPOINT_NAME
+        path = Path(run_dir) / run_folder.CHECKPOINT
         checkpoint.save_torch(path, {
             "model": self.model.state_dict(),
             "model_config": to_dict(self.model_cfg),
@@ -72,7 +71,7 @@ class Trainer:
 
     def snapshot(self, run_dir: Path) -> Path:
         """Keep the model as it is now in snapshots/frames-<frames>.pt, with the wall-clock time."""
-        return save_snapshot(Path(run_dir) / SNAPSHOT_DIR, self.model, self.version, self.frames)
+        return save_snapshot(Path(run_dir) / run_folder.SNAPSHOTS, self.model, self.version, self.frames)
 
     def load(self, path: Path) -> None:
         state, saved = read_checkpoint(path)
@@ -110,7 +109,7 @@ def check_model(path: str | Path, model_cfg: ModelConfig, saved: ModelConfig | N
 def check_resume(run_dir: str | Path, model_cfg: ModelConfig) -> None:
     """Before resuming a run: its checkpoint, if any, must hold the model the config gives, or the
     learner would fail at every restart (ValueError naming the options that differ)."""
-    path = Path(run_dir) / CHECKPOINT_NAME
+    path = Path(run_dir) / run_folder.CHECKPOINT
     if path.is_file():
         check_model(path, model_cfg, read_checkpoint(path)[1])
 

@@ -23,8 +23,10 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-PLAN_NAME = "analysis_plan.json"
-LEDGER_NAME = "plan_ledger.jsonl"
+from common import run_folder
+
+PLAN_NAME = run_folder.ANALYSIS_PLAN
+LEDGER_NAME = run_folder.PLAN_LEDGER
 STATUSES = ("prospective", "retrospective")
 KINDS = ("better", "matches")
 

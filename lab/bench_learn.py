@@ -29,6 +29,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from common import run_folder
 from common.runlog import whole_lines
 from common.transport import free_endpoint
 
@@ -206,7 +207,7 @@ def measure(cfg: BenchLearnConfig, system: str, task: str, seed: int, log=None, 
     # while the folder is removed: what is left then is not worth failing the measurement for.
     with tempfile.TemporaryDirectory(prefix="tscl-bench-learn-", dir=work_dir, ignore_cleanup_errors=True) as tmp:
         folder = Path(tmp)
-        snaps = folder / "snapshots"
+        snaps = folder / run_folder.SNAPSHOTS
         snaps.mkdir()
         config = ""  # torch-ac's runs train the default model
         if system == "up":

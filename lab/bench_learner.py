@@ -19,7 +19,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from common import messages, topics
+from common import messages, run_folder, topics
 from common.transport import ZenohOptions, free_endpoint, open_session, reliable_publisher
 from services.learner import MODES
 
@@ -113,7 +113,7 @@ def measure(cfg: BenchLearnerConfig, recorded: list[messages.Trajectory], mode: 
                     seq += 1
                 sent_for = version
             elapsed = time.monotonic() - (t0 or time.monotonic())
-            rows = Path(tmp, "learner_metrics.jsonl").read_text().splitlines()
+            rows = Path(tmp, run_folder.jsonl(run_folder.LEARNER_METRICS)).read_text().splitlines()
         finally:
             if learner.poll() is None:
                 learner.kill()

@@ -34,6 +34,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from common import run_folder
 from common.transport import free_endpoint
 
 SYSTEMS = ("up-sync-1", "up-sync-2", "up-async-1", "up-async-2", "up-sync-2x32", "up-async-2x32", "local", "torch-ac")
@@ -205,11 +206,11 @@ def _measure_up(cfg: BenchTrainConfig, mode: str, workers: int, envs: int) -> tu
                "--envs-per-worker", str(envs), "--frames", str(cfg.frames), "--mode", mode,
                "--subtask", cfg.subtask, "--seed", str(cfg.seed)]
         proc, out, wall, peaks = _run_tree(cmd, f"tscl up ({mode}, {workers} workers)", cfg.timeout_s)
-        with open(Path(run_dir) / "learner_metrics.csv", newline="") as f:
+        with open(Path(run_dir) / run_folder.csv(run_folder.LEARNER_METRICS), newline="") as f:
             rows = list(csv.DictReader(f))
         first, last = rows[0], rows[-1]
         fps = (int(last["frames"]) - int(first["frames"])) / max(float(last["time"]) - float(first["time"]), 1e-9)
-        success = json.loads((Path(run_dir) / "summary.json").read_text())["success"]
+        success = json.loads((Path(run_dir) / run_folder.SUMMARY).read_text())["success"]
 
     spawned = [pid for pid, (ppid, _, _, c) in sorted(peaks.seen.items(), key=lambda kv: (kv[1][1], kv[0]))
                if ppid == proc.pid and "spawn_main" in c]  # learner first, then the workers

@@ -61,6 +61,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
+from common import run_folder
 from common.runlog import whole_lines
 from lab import analysis_plan
 
@@ -78,11 +79,6 @@ TEACHER_FRAMES = 4 * PACING
 EVAL_POINTS = 20
 """Evaluations per run after the one at frame 0: every budget / EVAL_POINTS frames."""
 TEACHERS = ("online", "window", "sampling", "uniform")
-FINAL_NAME = "final_eval.json"
-"""`tscl evaluate --subtask all` of a finished run's final checkpoint."""
-SUMMARY = "summary.json"
-SPEC_NAME = "experiment.json"
-SUITE_NAME = "suite.json"
 
 
 @dataclass(frozen=True)
@@ -277,7 +273,7 @@ def finished(run_dir: Path, budget: int) -> bool:
     from services.evaluator import last_evaluated
 
     try:
-        frames = json.loads((run_dir / SUMMARY).read_text()).get("frames", 0)
+        frames = json.loads((run_dir / run_folder.SUMMARY).read_text()).get("frames", 0)
     except (OSError, ValueError, AttributeError):
         return False
     return (frames >= budget or frames_so_far(run_dir) >= budget) and (last_evaluated(run_dir) or 0) >= budget
@@ -288,7 +284,7 @@ def final_evaluated(run_dir: Path, episodes: int) -> bool:
     if episodes == 0:
         return True
     try:
-        results = json.loads((run_dir / FINAL_NAME).read_text())["results"]
+        results = json.loads((run_dir / run_folder.FINAL_EVAL).read_text())["results"]
         return all(r["episodes"] == episodes for by_policy in results.values() for r in by_policy.values())
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return False
@@ -296,8 +292,8 @@ def final_evaluated(run_dir: Path, episodes: int) -> bool:
 
 def final_args(run_dir: Path, cfg: ExperimentConfig) -> list[str]:
     """The `tscl evaluate` command line of a run's final checkpoint."""
-    args = ["evaluate", str(run_dir / "checkpoint.pt"), "--subtask", "all", "--episodes", str(cfg.final_episodes),
-            "--out", str(run_dir / FINAL_NAME)]
+    args = ["evaluate", str(run_dir / run_folder.CHECKPOINT), "--subtask", "all", "--episodes", str(cfg.final_episodes),
+            "--out", str(run_dir / run_folder.FINAL_EVAL)]
     return args + (["--config", cfg.config] if cfg.config else [])
 
 
@@ -325,8 +321,8 @@ def _free_port() -> int:
 
 
 def frames_so_far(run_dir: Path) -> int:
-    """Learner frames from the last line of learner_metrics.jsonl (0 if none yet)."""
-    path = run_dir / "learner_metrics.jsonl"
+    """Learner frames from the last line of the learner's rows (0 if none yet)."""
+    path = run_dir / run_folder.jsonl(run_folder.LEARNER_METRICS)
     try:
         with path.open("rb") as f:
             f.seek(max(0, path.stat().st_size - 4096))
@@ -363,15 +359,15 @@ def training_differences(a: dict, b: dict) -> list[str]:
 def same_training(a: dict, b: dict) -> bool:
     """Whether two experiment.json records train the same run (they may differ in episodes per evaluation)."""
     return not training_differences(a, b)
-NOT_COPIED = ("checkpoint.pt*", "tb", SPEC_NAME)
-"""Not copied with a run's results (with the evaluator's pending weights): big or rewritten."""
+NOT_COPIED = (run_folder.CHECKPOINT + "*", run_folder.TENSORBOARD, run_folder.EXPERIMENT, run_folder.EVAL_PENDING)
+"""Not copied with a run's results: big, rewritten, or the evaluator's pending weights."""
 
 
 def equivalent_run(out: Path, record: dict, exclude: Path, final_episodes: int) -> Path | None:
     """A finished and finally evaluated run of another suite under `out` that is the same run as
     `record` (manual B, regular, at the default pacing is in the trajectory, pacing, ordering and
     teacher suites, and the baseline in all four), or None."""
-    for path in sorted(out.glob(f"*/*/{SPEC_NAME}")):
+    for path in sorted(out.glob(f"*/*/{run_folder.EXPERIMENT}")):
         if path.parent.resolve() == exclude.resolve():
             continue
         try:
@@ -387,12 +383,10 @@ def equivalent_run(out: Path, record: dict, exclude: Path, final_episodes: int) 
 def copy_run(source: Path, run_dir: Path, record: dict) -> None:
     """Copy a finished run's results (not its checkpoint) into run_dir, noting the source; the
     copy's record keeps the source's options (how it was evaluated)."""
-    from services.evaluator import PENDING_DIR
-
-    shutil.copytree(source, run_dir, ignore=shutil.ignore_patterns(*NOT_COPIED, PENDING_DIR), dirs_exist_ok=True)
-    options = json.loads((source / SPEC_NAME).read_text()).get("options", record["options"])
+    shutil.copytree(source, run_dir, ignore=shutil.ignore_patterns(*NOT_COPIED), dirs_exist_ok=True)
+    options = json.loads((source / run_folder.EXPERIMENT).read_text()).get("options", record["options"])
     copied = {**record, "options": options, "copied_from": os.path.relpath(source, run_dir.parent.parent)}
-    (run_dir / SPEC_NAME).write_text(json.dumps(copied, indent=1))
+    (run_dir / run_folder.EXPERIMENT).write_text(json.dumps(copied, indent=1))
 
 
 def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> dict[str, dict]:
@@ -400,7 +394,7 @@ def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> dict[str, dic
     records by run id."""
     suite_dir = cfg.suite_dir
     suite_dir.mkdir(parents=True, exist_ok=True)
-    manifest_path = suite_dir / SUITE_NAME
+    manifest_path = suite_dir / run_folder.SUITE
     runs = {}
     options = cfg.run_options()
     if manifest_path.exists():  # seeds added later keep the earlier runs in the manifest
@@ -409,7 +403,7 @@ def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> dict[str, dic
     for spec in specs:
         run = records[spec.id] = run_record(spec, options)
         (suite_dir / spec.id).mkdir(exist_ok=True)
-        spec_path = suite_dir / spec.id / SPEC_NAME
+        spec_path = suite_dir / spec.id / run_folder.EXPERIMENT
         earlier = json.loads(spec_path.read_text()) if spec_path.exists() else {}
         if earlier and finished(suite_dir / spec.id, spec.frames):
             differ = training_differences(earlier, run)
@@ -431,7 +425,7 @@ def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> dict[str, dic
     return records
 
 
-KEPT_ON_RESTART = (SPEC_NAME, "up.log")
+KEPT_ON_RESTART = (run_folder.EXPERIMENT, run_folder.UP_LOG)
 """What a run started afresh keeps of its folder: what it is, and the log of every attempt."""
 
 
@@ -562,7 +556,7 @@ def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) 
     if cfg.reuse:
         for spec in list(todo):
             run_dir = cfg.suite_dir / spec.id
-            if (run_dir / "checkpoint.pt").exists():
+            if (run_dir / run_folder.CHECKPOINT).exists():
                 continue  # started here: resume it
             source = equivalent_run(Path(cfg.out), records[spec.id], run_dir, cfg.final_episodes)
             if source is not None:
@@ -573,7 +567,7 @@ def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) 
     finals = [s.id for s in specs if s not in todo and not final_evaluated(cfg.suite_dir / s.id, cfg.final_episodes)]
     failed: list[str] = []
     for rid in list(finals):
-        if not (cfg.suite_dir / rid / "checkpoint.pt").exists():
+        if not (cfg.suite_dir / rid / run_folder.CHECKPOINT).exists():
             finals.remove(rid)
             failed.append(rid)
             log.error("%s: trained, but no checkpoint.pt is left to evaluate on %d episodes", rid, cfg.final_episodes)
@@ -589,7 +583,7 @@ def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) 
             while todo and len(active) < cfg.jobs:
                 spec = todo[0]
                 run_dir = cfg.suite_dir / spec.id
-                start_frames = frames_so_far(run_dir) if (run_dir / "checkpoint.pt").exists() else 0
+                start_frames = frames_so_far(run_dir) if (run_dir / run_folder.CHECKPOINT).exists() else 0
                 fits, seconds = pace.fits(spec.frames - start_frames,
                                           lambda: {rid: frames_so_far(cfg.suite_dir / rid) for rid in active})
                 if not fits:
@@ -605,10 +599,10 @@ def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) 
                     failed.append(spec.id)
                     log.error("not starting %s: %s", spec.id, busy)
                     continue
-                resume = (run_dir / "checkpoint.pt").exists()
+                resume = (run_dir / run_folder.CHECKPOINT).exists()
                 if not resume and clear_attempt(run_dir):
                     log.info("%s starts afresh: removed what an attempt without a checkpoint left", spec.id)
-                proc = _start(up_args(spec, cfg, run_dir, _free_port(), resume), run_dir / "up.log")
+                proc = _start(up_args(spec, cfg, run_dir, _free_port(), resume), run_dir / run_folder.UP_LOG)
                 active[spec.id] = (proc, spec, time.monotonic())
                 pace.start(spec.id, start_frames)
                 log.info("started %s%s (pid %d)%s", spec.id, " (resuming)" if resume else "", proc.pid,
@@ -626,22 +620,22 @@ def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) 
                         finals.append(rid)
                 else:
                     failed.append(rid)
-                    log.error("%s exited with %s before its budget; see %s", rid, proc.returncode, cfg.suite_dir / rid / "up.log")
+                    log.error("%s exited with %s before its budget; see %s", rid, proc.returncode, cfg.suite_dir / rid / run_folder.UP_LOG)
             if evaluating is not None and evaluating[1].poll() is not None:
                 rid, proc, t0 = evaluating
                 evaluating = None
                 if final_evaluated(cfg.suite_dir / rid, cfg.final_episodes):
                     analysis_plan.record_finished(cfg.suite_dir, rid)
-                    cpu = json.loads((cfg.suite_dir / rid / FINAL_NAME).read_text()).get("cpu_s")
+                    cpu = json.loads((cfg.suite_dir / rid / run_folder.FINAL_EVAL).read_text()).get("cpu_s")
                     log.info("final evaluation of %s done in %.0f s (%s CPU-s)", rid, time.monotonic() - t0, cpu)
                 else:
                     failed.append(rid)
                     log.error("final evaluation of %s exited with %s; see %s", rid, proc.returncode,
-                              cfg.suite_dir / rid / "final_eval.log")
+                              cfg.suite_dir / rid / run_folder.FINAL_EVAL_LOG)
             if evaluating is None and finals:
                 rid = finals.pop(0)
-                remove_stale_temps(cfg.suite_dir / rid / FINAL_NAME)
-                proc = _start(final_args(cfg.suite_dir / rid, cfg), cfg.suite_dir / rid / "final_eval.log")
+                remove_stale_temps(cfg.suite_dir / rid / run_folder.FINAL_EVAL)
+                proc = _start(final_args(cfg.suite_dir / rid, cfg), cfg.suite_dir / rid / run_folder.FINAL_EVAL_LOG)
                 # Only on CPU that training leaves idle while runs train; at full speed once none does.
                 priority = lower_priority(proc.pid) if training_ahead(active, todo, pace) else "normal priority"
                 lowered = priority != "normal priority"

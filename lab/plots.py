@@ -31,9 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
+from common import run_folder
 from common.runlog import whole_lines
 from lab import analysis_plan, stats
-from lab.experiment import FINAL_NAME
 from lab.findings import findings_markdown, judge, side_name
 
 THRESHOLDS = (0.25, 0.5)
@@ -42,7 +42,7 @@ SUBTASK_ORDER = ("M1S1", "M2S1", "M3S1", "M1S2", "M2S2", "M3S2", "M1S3", "M2S3",
 
 def read_eval(run_dir: Path) -> dict[str, np.ndarray] | None:
     """eval.csv as arrays sorted by frames (a frame evaluated twice after a resume keeps its last row)."""
-    path = Path(run_dir) / "eval.csv"
+    path = Path(run_dir) / run_folder.csv(run_folder.EVAL)
     if not path.exists():
         return None
     lines = [line.decode() for line in whole_lines(path.read_bytes())]  # a live run's evaluator may be writing
@@ -57,7 +57,6 @@ def read_eval(run_dir: Path) -> dict[str, np.ndarray] | None:
     return out
 
 
-SHARES_NAME = "teacher_shares.csv"
 """Per run of a teacher, its decisions per subtask in each of SHARE_BINS frame bins: what the
 teacher figure needs, small enough to commit (the decisions log is about 19 MB a 5M-frame run)."""
 SHARE_BINS = 100
@@ -79,7 +78,7 @@ def decision_counts(run_dir: Path, budget: int) -> np.ndarray:
     run_dir = Path(run_dir)
     counts = np.zeros((len(SUBTASK_ORDER), SHARE_BINS), np.int64)
     edges = np.linspace(0, budget, SHARE_BINS + 1)
-    log_path, shares_path = run_dir / "teacher_decisions.jsonl", run_dir / SHARES_NAME
+    log_path, shares_path = run_dir / run_folder.TEACHER_DECISIONS, run_dir / run_folder.TEACHER_SHARES
     if log_path.exists():
         with log_path.open() as f:
             for line in f:
@@ -104,7 +103,7 @@ def decision_counts(run_dir: Path, budget: int) -> np.ndarray:
 def read_final(run_dir: Path) -> dict | None:
     """final_eval.json's results ({subtask: {greedy|sample: {success_rate, ...}}}), None if absent or unreadable."""
     try:
-        results = json.loads((Path(run_dir) / FINAL_NAME).read_text())["results"]
+        results = json.loads((Path(run_dir) / run_folder.FINAL_EVAL).read_text())["results"]
     except (OSError, ValueError, KeyError, TypeError):
         return None
     return results if isinstance(results, dict) else None
@@ -114,7 +113,7 @@ def load_suite(suite_dir: Path) -> dict:
     """The manifest with, per run, its eval arrays (None before any), its final evaluation and, for
     teachers, its decisions per subtask and frame bin."""
     suite_dir = Path(suite_dir)
-    suite = json.loads((suite_dir / "suite.json").read_text())
+    suite = json.loads((suite_dir / run_folder.SUITE).read_text())
     for r in suite["runs"]:
         r["eval"] = read_eval(suite_dir / r["id"])
         teacher = any(is_teacher(c) for c in suite["conditions"] if c["name"] == r["condition"])
@@ -568,6 +567,6 @@ def findings_summary(folder: Path) -> str:
 def suite_dirs(folder: Path) -> list[Path]:
     """`folder` itself if it is a suite folder, else every suite folder below it (results/scale0.1/pacing...)."""
     folder = Path(folder)
-    if (folder / "suite.json").exists():
+    if (folder / run_folder.SUITE).exists():
         return [folder]
-    return sorted(p.parent for p in folder.rglob("suite.json"))
+    return sorted(p.parent for p in folder.rglob(run_folder.SUITE))

@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from common import run_folder
 from lab import experiment as ex
 
 GAP_S = 60.0
@@ -90,7 +91,7 @@ def _rows(path: Path, since: float) -> list[tuple[float, int]]:
 
 def _copied(run_dir: Path) -> bool:
     try:
-        return "copied_from" in json.loads((run_dir / ex.SPEC_NAME).read_text())
+        return "copied_from" in json.loads((run_dir / run_folder.EXPERIMENT).read_text())
     except (OSError, ValueError, TypeError):
         return False
 
@@ -120,7 +121,7 @@ def throughput(out: Path, hours: float, now: float | None = None) -> dict:
     since = now - 3600 * hours
     frames = 0
     intervals = []
-    for path in Path(out).glob("*/*/learner_metrics.csv"):
+    for path in Path(out).glob("*/*/" + run_folder.csv(run_folder.LEARNER_METRICS)):
         if path.stat().st_mtime < since or _copied(path.parent):
             continue  # a copy of another suite's run holds that run's rows: counted once, there
         gained, spans = _training(_rows(path, since))
@@ -134,13 +135,13 @@ def finished_run_rates(out: Path, last: int = 4) -> list[float]:
     """Frames/s of each of the `last` runs finished under `out` (the latest by their last row),
     over its own training time, with whatever ran beside it: what a run here is likely to take."""
     rates = []
-    paths = sorted(Path(out).glob("*/*/learner_metrics.csv"), key=lambda p: p.stat().st_mtime, reverse=True)
+    paths = sorted(Path(out).glob("*/*/" + run_folder.csv(run_folder.LEARNER_METRICS)), key=lambda p: p.stat().st_mtime, reverse=True)
     for path in paths:
         if len(rates) == last:
             break
         run_dir = path.parent
         try:
-            record = json.loads((run_dir / ex.SPEC_NAME).read_text())
+            record = json.loads((run_dir / run_folder.EXPERIMENT).read_text())
             budget = int(record["frames"])
         except (OSError, ValueError, TypeError, KeyError):
             continue

@@ -40,14 +40,13 @@ from pathlib import Path
 import msgpack
 
 from common import messages, topics
+from common import run_folder
 from common.lifecycle import lower_priority
 from common.model import ModelConfig
 from common.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session
 
 log = logging.getLogger("tscl.evaluator")
 
-EVAL_NAME = "eval"
-PENDING_DIR = "eval_pending"
 """Weights set aside for a mark, kept until evaluated so that a restart (--resume) loses no mark."""
 POLICIES = ("greedy", "sampled")
 
@@ -136,7 +135,7 @@ def last_evaluated(run_dir: Path) -> int | None:
     """Frames of the last complete row of eval.jsonl (the rows' source of truth), None if there is none."""
     from common.runlog import last_row
 
-    row = last_row(Path(run_dir), EVAL_NAME)
+    row = last_row(Path(run_dir), run_folder.EVAL)
     return None if row is None else int(row["frames"])
 
 
@@ -288,7 +287,7 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
     done = last_evaluated(run_dir) if cfg.resume else None
     mark = 0 if done is None else next_mark(done, cfg.eval_every, cfg.max_frames)
     faults = DiskFaults(log)
-    runlog = RunLog(run_dir, EVAL_NAME, cfg.columns(), faults, tensorboard=cfg.tensorboard, tb_every=0.0)
+    runlog = RunLog(run_dir, run_folder.EVAL, cfg.columns(), faults, tensorboard=cfg.tensorboard, tb_every=0.0)
     rejections = Rejections(log)
     gate = MarkGate(mark, cfg.eval_every, cfg.max_frames)
     # One payload per mark at most: the queue only grows if the main loop is starved for many marks.
@@ -296,7 +295,7 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
     pending: collections.deque[tuple[messages.Weights, bytes]] = collections.deque()  # marks not yet evaluated
     check = _check_shapes(cfg.model)
     final = False
-    pending_dir = run_dir / PENDING_DIR
+    pending_dir = run_dir / run_folder.EVAL_PENDING
     pending_dir.mkdir(parents=True, exist_ok=True)
     remove_stale_temps(pending_dir / "*")  # left by a kill mid-save: this process is their only writer
 

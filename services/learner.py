@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Literal
 
 from common import messages, topics
+from common import run_folder
 from common.a2c import A2CConfig
 from common.model import ModelConfig
 from common.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session, reliable_publisher
@@ -120,12 +121,12 @@ class LiveSet:
 def run(cfg: LearnerConfig, stop: threading.Event) -> int:
     """Train until `stop` is set or `max_frames` is reached; returns the final version."""
     from common.checkpoint import DiskFaults, remove_stale_temps
-    from common.training import CHECKPOINT_NAME, SNAPSHOT_DIR, Trainer
+    from common.training import Trainer
 
     run_dir = Path(cfg.run_dir)
     trainer = Trainer(cfg.model, cfg.a2c, seed=cfg.seed, device=cfg.device)
-    ckpt = run_dir / CHECKPOINT_NAME
-    for path in (ckpt, run_dir / SNAPSHOT_DIR / "*"):
+    ckpt = run_dir / run_folder.CHECKPOINT
+    for path in (ckpt, run_dir / run_folder.SNAPSHOTS / "*"):
         remove_stale_temps(path)  # left by a kill mid-save: this process is their only writer
     from common.runlog import RunLog, last_row
 
@@ -134,7 +135,7 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
         log.info("resumed from %s at version %d, %d frames", ckpt, trainer.version, trainer.frames)
         # Updates after the last checkpoint are lost with a SIGKILL, but the versions and frames
         # already published must not repeat: continue from the metrics log's high-water mark.
-        last = last_row(run_dir, "learner_metrics")
+        last = last_row(run_dir, run_folder.LEARNER_METRICS)
         if last is not None and last["version"] > trainer.version:
             log.warning("%d updates after the checkpoint were lost; versions continue from %d",
                         last["version"] - trainer.version, last["version"])
@@ -144,7 +145,7 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
 
     # A full or read-only disk costs checkpoints and rows (logged, counted, retried), never the run.
     faults = DiskFaults(log)
-    runlog = RunLog(run_dir, "learner_metrics", METRIC_COLUMNS, faults, tensorboard=cfg.tensorboard)
+    runlog = RunLog(run_dir, run_folder.LEARNER_METRICS, METRIC_COLUMNS, faults, tensorboard=cfg.tensorboard)
     rejections = Rejections(log)
     inbox = Inbox(cfg.inbox_capacity, cfg.max_message_bytes)
     live = LiveSet()
@@ -279,7 +280,7 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
                 if trainer.updates % cfg.checkpoint_every == 0:
                     faults.attempt(ckpt, trainer.save, run_dir)
                 if cfg.snapshot_every and trainer.frames // cfg.snapshot_every > frames_last_snapshot // cfg.snapshot_every:
-                    if faults.attempt(run_dir / SNAPSHOT_DIR, trainer.snapshot, run_dir):
+                    if faults.attempt(run_dir / run_folder.SNAPSHOTS, trainer.snapshot, run_dir):
                         frames_last_snapshot = trainer.frames
         finally:
             faults.attempt(ckpt, trainer.save, run_dir)

@@ -29,13 +29,12 @@ from functools import partial
 from pathlib import Path
 
 from common import messages, topics
+from common import run_folder
 from common.curricula import CurriculumConfig, EpisodeResult
 from common.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session, reliable_publisher
 
 log = logging.getLogger("tscl.teacher")
 
-STATE_NAME = "teacher_state.json"
-DECISIONS_NAME = "teacher_decisions.jsonl"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -150,7 +149,7 @@ def run(cfg: TeacherConfig, stop: threading.Event) -> Teacher:
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     faults = DiskFaults(log)
-    journal = Journal(run_dir / STATE_NAME, run_dir / DECISIONS_NAME, faults)
+    journal = Journal(run_dir / run_folder.TEACHER_STATE, run_dir / run_folder.TEACHER_DECISIONS, faults)
     saved = journal.open(cfg.resume)
     if saved is not None:
         teacher.load_state_dict(saved)

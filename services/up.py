@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from common import messages, topics
+from common import run_folder
 from common.transport import DEFAULT_ENDPOINT, Rejections, ZenohOptions, decode_or_count, open_session
 from services.learner import Mode
 
@@ -171,7 +172,7 @@ class Progress:
 def _earlier_summary(folder: Path) -> dict | None:
     """summary.json as an earlier session left it, None where there is none to keep (missing or unreadable)."""
     try:
-        summary = json.loads((folder / "summary.json").read_text())
+        summary = json.loads((folder / run_folder.SUMMARY).read_text())
     except (OSError, ValueError):
         return None
     keys = ("frames", "version", "episodes", "success", "restarts")
@@ -196,7 +197,7 @@ def _run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_c
     from common.checkpoint import remove_stale_temps, write_atomic
 
     folder = up.folder
-    (folder / "logs").mkdir(parents=True, exist_ok=True)
+    (folder / run_folder.LOGS).mkdir(parents=True, exist_ok=True)
     child_zenoh = ZenohOptions(mode="client", connect=(up.listen,))
     learner_cfg = dataclasses.replace(learner_cfg, run=up.run, run_dir=str(folder), max_frames=up.frames,
                                       mode=up.mode, seed=up.seed, zenoh=child_zenoh)
@@ -219,9 +220,9 @@ def _run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_c
         wcfg = dataclasses.replace(worker_cfg, run=up.run, worker_id=f"w{i}", envs=up.envs_per_worker,
                                    subtask=up.subtask, seed=up.seed, zenoh=child_zenoh)
         children.append(Child(f"w{i}", "services.worker.main", lambda restart, c=wcfg: c))
-    for name in ("config.json", "summary.json"):
+    for name in (run_folder.CONFIG, run_folder.SUMMARY):
         remove_stale_temps(folder / name)  # left by a kill of the last `tscl up` mid-write
-    write_atomic(folder / "config.json", json.dumps({
+    write_atomic(folder / run_folder.CONFIG, json.dumps({
         "up": dataclasses.asdict(up), "learner": _plain(learner_cfg), "worker": _plain(worker_cfg),
         "teacher": _plain(teacher_cfg) if teacher_cfg is not None else None,
         "eval": _plain(eval_cfg) if up.eval_every else None,
@@ -237,12 +238,12 @@ def _run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_c
 
         def start(child: Child, restart: bool) -> None:
             child.proc = ctx.Process(target=_child, name=child.name, daemon=False,
-                                     args=(child.target, child.make_cfg(restart), str(folder / "logs" / f"{child.name}.log")))
+                                     args=(child.target, child.make_cfg(restart), str(folder / run_folder.LOGS / f"{child.name}.log")))
             child.proc.start()
 
         for child in children:
             start(child, False)
-        log.info("run %s: router on %s, %d workers, logs in %s", up.run, up.listen, up.workers, folder / "logs")
+        log.info("run %s: router on %s, %d workers, logs in %s", up.run, up.listen, up.workers, folder / run_folder.LOGS)
         display = _Display(up, progress, children)
         try:
             with display:
@@ -264,7 +265,7 @@ def _run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_c
                             delay = min(30.0, 2.0**child.restarts)
                             child.next_start = time.monotonic() + delay
                             log.warning("%s exited with %s; restart %d in %.0f s (log: %s)", child.name,
-                                        child.proc.exitcode, child.restarts + 1, delay, folder / "logs" / f"{child.name}.log")
+                                        child.proc.exitcode, child.restarts + 1, delay, folder / run_folder.LOGS / f"{child.name}.log")
                         elif time.monotonic() >= child.next_start:
                             child.restarts += 1
                             child.next_start = 0.0
@@ -286,10 +287,10 @@ def _run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_c
     kept = _earlier_summary(folder) if summary["frames"] == 0 and up.resume else None
     if kept is not None:
         # Nothing trained this time (a run resumed at its budget already): zeros would hide what it did.
-        log.info("no update in this session: %s kept as it was", folder / "summary.json")
+        log.info("no update in this session: %s kept as it was", folder / run_folder.SUMMARY)
         summary = kept
     else:
-        write_atomic(folder / "summary.json", json.dumps(summary, indent=1).encode())
+        write_atomic(folder / run_folder.SUMMARY, json.dumps(summary, indent=1).encode())
     print(f"run {up.run}: {summary['frames']:,} frames, version {summary['version']}, "
           f"{summary['episodes']:,} episodes, recent success {summary['success']:.0%}, "
           f"restarts {summary['restarts']}; run folder {folder}")

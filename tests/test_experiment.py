@@ -11,6 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cli import app
+from common import run_folder
 from lab import analysis_plan
 from lab import experiment as ex
 from tests.conftest import alive, children_of, wait_for
@@ -161,16 +162,16 @@ def _fake_finished(run_dir, record):
 
 def write_final(run_dir, episodes, subtasks=("M1S1", "M3S3")):
     r = {"episodes": episodes, "success_rate": 0.5, "mean_return": 0.4, "mean_length": 30.0}
-    (run_dir / ex.FINAL_NAME).write_text(json.dumps({"frames": 1, "results": {s: {"greedy": r, "sample": r} for s in subtasks}}))
+    (run_dir / run_folder.FINAL_EVAL).write_text(json.dumps({"frames": 1, "results": {s: {"greedy": r, "sample": r} for s in subtasks}}))
 
 
 def test_a_final_evaluation_counts_only_with_every_result_on_the_episodes_asked(tmp_path):
     assert not ex.final_evaluated(tmp_path, 500) and ex.final_evaluated(tmp_path, 0)
     write_final(tmp_path, 500)
     assert ex.final_evaluated(tmp_path, 500) and not ex.final_evaluated(tmp_path, 100)
-    (tmp_path / ex.FINAL_NAME).write_text('{"results": {"M3S3": {"greedy": {"episodes": 500}}, "M1S1": 3}}')
+    (tmp_path / run_folder.FINAL_EVAL).write_text('{"results": {"M3S3": {"greedy": {"episodes": 500}}, "M1S1": 3}}')
     assert not ex.final_evaluated(tmp_path, 500)
-    (tmp_path / ex.FINAL_NAME).write_text("{cut")
+    (tmp_path / run_folder.FINAL_EVAL).write_text("{cut")
     assert not ex.final_evaluated(tmp_path, 500)
 
 
@@ -180,7 +181,7 @@ def test_a_trained_run_without_a_checkpoint_to_evaluate_is_reported_failed(tmp_p
     spec = ex.plan("trajectory", scale=0.01, seeds=1, only=("B",))[0]
     run_dir = tmp_path / "trajectory" / "B-s0"
     _fake_finished(run_dir, ex.run_record(spec, cfg.run_options()))
-    (run_dir / ex.FINAL_NAME).unlink()
+    (run_dir / run_folder.FINAL_EVAL).unlink()
     (run_dir / "checkpoint.pt").unlink()
     with caplog.at_level("ERROR"):
         assert ex.run(cfg, threading.Event()) == 1
@@ -285,7 +286,7 @@ def test_a_tiny_suite_runs_end_to_end_then_is_skipped(procs, tmp_path):
         assert len(frames) == 21  # frame 0 and every budget/20
         assert (run / "teacher_decisions.jsonl").stat().st_size > 0
         assert (run / "learner_metrics.csv").exists() and (run / "experiment.json").exists()
-        final = json.loads((run / ex.FINAL_NAME).read_text())
+        final = json.loads((run / run_folder.FINAL_EVAL).read_text())
         assert final["frames"] >= budget and len(final["results"]) == 9 and ex.final_evaluated(run, 3) and final["cpu_s"] > 0
     decisions = [json.loads(line) for line in (suite_dir / "anti-s0" / "teacher_decisions.jsonl").read_text().splitlines()]
     anti = B[::-1] + ["M3S3"]  # B backwards, 500 frames each, then the target
@@ -336,7 +337,7 @@ def test_a_run_stopped_then_killed_mid_way_ends_like_an_uncut_one(procs, tmp_pat
 
     assert eval_points(run) == eval_points(ref) == list(range(21)), (eval_points(run), eval_points(ref))
     assert summary(run)["frames"] == summary(ref)["frames"] >= 20_000
-    assert json.loads((run / ex.FINAL_NAME).read_text())["frames"] == summary(ref)["frames"]
+    assert json.loads((run / run_folder.FINAL_EVAL).read_text())["frames"] == summary(ref)["frames"]
     # The curriculum after the kill is the one of the uncut run: the same subtask at every frame.
     decisions = [json.loads(line) for line in (run / "teacher_decisions.jsonl").read_text().splitlines()]
     a = ["M1S1", "M2S1", "M3S1", "M3S2", "M3S3"]  # 2,000 frames each, then the target

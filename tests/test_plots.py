@@ -15,6 +15,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cli import app
+from common import run_folder
 from lab import experiment as ex
 from lab import plots
 from services.evaluator import EvalConfig
@@ -98,7 +99,7 @@ def test_teacher_choices_are_summarised_to_a_small_file_that_a_clone_plots_from(
     end, lead, share = plots.teacher_shares(suite, "online")
     assert end == handover and lead.shape == (9, round(plots.SHARE_BINS * handover / suite["budget"]))
     assert lead[m3s3].sum() == 0 and np.allclose(share.sum(axis=0)[lead.sum(axis=0) > 0], 1) and share.max() < 0.7
-    shares = suite_dir / "online-s0" / plots.SHARES_NAME
+    shares = suite_dir / "online-s0" / run_folder.TEACHER_SHARES
     assert shares.stat().st_size < 5_000
     # A clone has the summaries, not the logs: the same counts, the same figure.
     figure = plots.plot_teacher(suite, tmp_path / "from-logs.png").read_bytes()

@@ -23,9 +23,8 @@ import msgpack
 import numpy as np
 import pytest
 
-from common import messages, topics
+from common import messages, run_folder, topics
 from common.checkpoint import load_torch
-from services.teacher import DECISIONS_NAME, STATE_NAME
 from tests.conftest import connect_to_up, wait_for
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -160,7 +159,7 @@ def rejoin_seconds(run_dir: Path, kills: list[tuple[str, float]], workers: int) 
     rows = jsonl(run_dir / "learner_metrics.jsonl")
     row_times = [r["time"] for r in rows]
     full_rounds = [r["time"] for r in rows if r["charts/workers"] == workers]
-    decision_times = [d["time"] for d in jsonl(run_dir / DECISIONS_NAME)] if (run_dir / DECISIONS_NAME).exists() else []
+    decision_times = [d["time"] for d in jsonl(run_dir / run_folder.TEACHER_DECISIONS)] if (run_dir / run_folder.TEACHER_DECISIONS).exists() else []
     out = []
     for kind, t in kills:
         if kind == "teacher":
@@ -234,7 +233,7 @@ def test_up_survives_sigkills_of_every_child_and_of_the_whole_tree(procs, endpoi
             kills.append((victim, time.time()))
             killed.add(pid)
             load_torch(run_dir / "checkpoint.pt")  # atomic files load at any moment
-            json.loads((run_dir / STATE_NAME).read_text())
+            json.loads((run_dir / run_folder.TEACHER_STATE).read_text())
         assert len({k for k, _ in kills}) == min(KILLS, len(KINDS)), kills
         wait_for(lambda: wire.frames() >= 0.8 * budget or up.poll() is not None, 240, what="80% of the budget")
         assert up.poll() is None, procs.log(up)
@@ -259,12 +258,12 @@ def test_up_survives_sigkills_of_every_child_and_of_the_whole_tree(procs, endpoi
     rows = logs["learner_metrics.jsonl"]
     assert [r["version"] for r in rows] == sorted({r["version"] for r in rows}), "a version repeated or went back"
     assert [r["frames"] for r in rows] == sorted(r["frames"] for r in rows)
-    decisions = logs[DECISIONS_NAME]
+    decisions = logs[run_folder.TEACHER_DECISIONS]
     check_decisions(decisions, wire)
     assert decisions[-1]["teacher_step"] > before["step"], "the teacher did not go on after --resume"
     # Not every subtask of B need be chosen: a teacher waiting out a 30 s restart backoff misses 2,000 frames.
     assert decisions[-1]["subtask"] == "M3S3"
-    state = json.loads((run_dir / STATE_NAME).read_text())
+    state = json.loads((run_dir / run_folder.TEACHER_STATE).read_text())
     assert state["curriculum"]["step"] == decisions[-1]["teacher_step"]
     assert json.loads((run_dir / "config.json").read_text())["up"]["run"] == "soak"
     evals = logs["eval.jsonl"] if "eval.jsonl" in logs else []
@@ -319,7 +318,7 @@ def test_services_started_separately_survive_router_restarts(procs, endpoint, tm
     assert [r["version"] for r in rows] == list(range(1, len(rows) + 1)) and rows[-1]["frames"] >= budget
     assert load_torch(run_dir / "checkpoint.pt")["version"] == rows[-1]["version"]
     assert procs.stop(teacher) == 0, procs.log(teacher)
-    decisions = jsonl(run_dir / DECISIONS_NAME)
+    decisions = jsonl(run_dir / run_folder.TEACHER_DECISIONS)
     check_decisions(decisions, wire)
     assert decisions[-1]["time"] > kills[-1][1], "the teacher decided nothing after the last router restart"
     figures("router", kills, rejoin_seconds(run_dir, kills, workers=2), restarts={"router": ROUTER_RESTARTS},

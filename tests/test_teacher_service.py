@@ -13,9 +13,9 @@ import msgpack
 import numpy as np
 import pytest
 
-from common import messages, topics
+from common import messages, run_folder, topics
 from common.curricula import CurriculumConfig
-from services.teacher import DECISIONS_NAME, STATE_NAME, Teacher, TeacherConfig
+from services.teacher import Teacher, TeacherConfig
 from tests.conftest import connect_to_up, wait_for
 
 DECISION_FIELDS = {"v", "kind", "teacher_step", "curriculum", "worker", "env", "subtask", "reward", "q", "probs",
@@ -257,7 +257,7 @@ def test_teacher_over_zenoh_survives_garbage_and_sigkill(procs, endpoint, tmp_pa
     assert "rejected episode" in procs.log(t1)
 
     # Episodes keep flowing while the state file is read over and over, then SIGKILL, then --resume.
-    state_path = run_dir / STATE_NAME
+    state_path = run_dir / run_folder.TEACHER_STATE
     sending, reads = threading.Event(), []
 
     def feed():
@@ -295,13 +295,13 @@ def test_teacher_over_zenoh_survives_garbage_and_sigkill(procs, endpoint, tmp_pa
     # The resumed teacher re-assigns the joined worker's slots (its liveliness token is seen again).
     assert any(a.env == -1 for a in c.got_assignments()[killed_at:])
     procs.stop(t2)
-    logged = [json.loads(line) for line in (run_dir / DECISIONS_NAME).read_text().splitlines()]
+    logged = [json.loads(line) for line in (run_dir / run_folder.TEACHER_DECISIONS).read_text().splitlines()]
     assert all(set(r) == DECISION_FIELDS for r in logged)
     assert json.loads(state_path.read_text())["curriculum"]["step"] >= after[-1]
 
 
 def decisions_logged(run_dir) -> list[dict]:
-    return [json.loads(line) for line in (run_dir / DECISIONS_NAME).read_text().splitlines()]
+    return [json.loads(line) for line in (run_dir / run_folder.TEACHER_DECISIONS).read_text().splitlines()]
 
 
 @pytest.mark.integration
@@ -358,7 +358,7 @@ def test_teacher_killed_again_and_again_never_repeats_or_loses_a_decision(procs,
     assert all(any(r == x for x in kept) for r in wire), "a published decision is missing from the file"
     assert len(wire) >= len(logged) - 4 * 64
     # The curriculum saved is the one behind the last decision kept.
-    state = json.loads((run_dir / STATE_NAME).read_text())
+    state = json.loads((run_dir / run_folder.TEACHER_STATE).read_text())
     assert state["curriculum"]["step"] == steps[-1]
     assert state["curriculum"]["algo"]["q"] == logged[-1]["q"]
 
@@ -430,7 +430,7 @@ def test_up_with_a_manual_curriculum_follows_its_pacing(procs, endpoint, tmp_pat
         procs, endpoint, "--run-dir", str(run_dir), "--workers", "2", "--envs-per-worker", "4", "--frames", "3000",
         "--curriculum", "manual", "--trajectory", "B", "--pacing", "1000")]
 
-    decisions = [json.loads(line) for line in (run_dir / DECISIONS_NAME).read_text().splitlines()]
+    decisions = [json.loads(line) for line in (run_dir / run_folder.TEACHER_DECISIONS).read_text().splitlines()]
     assert decisions and all(set(d) == DECISION_FIELDS and d["curriculum"] == "manual" for d in decisions)
     trajectory_b = ["M1S1", "M2S1", "M2S2", "M3S2", "M3S3"]
     # Every decision follows the pacing function of the learner frames it was made at.
@@ -449,7 +449,7 @@ def test_up_with_a_manual_curriculum_follows_its_pacing(procs, endpoint, tmp_pat
     for slot, seq in by_slot.items():
         assert seq == sorted(seq, key=trajectory_b.index), (slot, seq)
         assert set(seq) <= set(chosen), (slot, seq)
-    state = json.loads((run_dir / STATE_NAME).read_text())
+    state = json.loads((run_dir / run_folder.TEACHER_STATE).read_text())
     assert state["curriculum"]["step"] >= len(episodes) * 0.9
 
 
