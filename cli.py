@@ -751,6 +751,7 @@ def experiment(
     """Run the paper's comparisons over seeds, one suite after the other (resumable: run it again to continue), and plot each."""
     from lab import experiment as experiment_service
     from lab import progress as progress_lab
+    from lab import suites as suites_lab
 
     with _CliError():
         check_config(config)
@@ -758,7 +759,7 @@ def experiment(
             suite=name, out=str(out), scale=scale, seeds=n, first_seed=first_seed, jobs=jobs, only=tuple(only or ()),
             workers=workers, envs_per_worker=envs_per_worker, mode=mode, eval_episodes=eval_episodes,
             final_episodes=final_episodes, config=_str(config), plot=plot, reuse=reuse)
-            for name, n in experiment_service.parse_suites(suite, default_seeds=seeds)]
+            for name, n in suites_lab.parse_suites(suite, default_seeds=seeds)]
         # Until this command has measured a rate, the last runs finished in OUT say what one takes.
         pace = experiment_service.Pace(within, prior=progress_lab.finished_run_rates(out) if within else ())
     with _CliError():
@@ -779,10 +780,11 @@ def plan_cmd(
     """Write a suite's analysis plan (metrics, tests, margin, Holm families, seeds) before its runs; tscl experiment then follows it."""
     from lab import analysis_plan
     from lab import experiment as experiment_lab
+    from lab import suites as suites_lab
 
     with _CliError():
-        specs = experiment_lab.plan(suite, scale=scale, seeds=seeds)
-        names = [c.name for c in experiment_lab.conditions(suite, scale)]
+        specs = suites_lab.plan(suite, scale=scale, seeds=seeds)
+        names = [c.name for c in suites_lab.conditions(suite, scale)]
         suite_dir = out / suite
         seen = tuple(s.id for s in specs if experiment_lab.finished(suite_dir / s.id, s.frames))
         written = analysis_plan.default_plan(suite, names, list(range(seeds)), episodes_per_point=eval_episodes,
@@ -832,11 +834,11 @@ def progress(
     import dataclasses
     import json
 
-    from lab import experiment as experiment_lab
     from lab import progress as progress_lab
+    from lab import suites as suites_lab
 
     with _CliError():
-        suites = experiment_lab.parse_suites(suite)
+        suites = suites_lab.parse_suites(suite)
         if not out.is_dir():
             raise FileNotFoundError(f"no such folder {out}")
         if not hours > 0:

@@ -545,7 +545,7 @@ def findings_summary(folder: Path) -> str:
     """One table of every suite's planned verdicts below `folder` (the README's findings table)."""
     lines = ["| suite | test | the paper says | effect on the primary metric [95% CI], Holm p | verdict | plan |",
              "|---|---|---|---|---|---|"]
-    from lab.experiment import SUITES
+    from lab.suites import SUITES
 
     for suite in sorted((load_suite(d) for d in suite_dirs(folder)), key=lambda x: SUITES.index(x["suite"])):
         suite_dir = Path(suite["dir"])

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from common import run_folder
 from lab import experiment as ex
+from lab import suites as suites_lab
 
 GAP_S = 60.0
 """Rows further apart than this are a stop (a session's end, a kill): the gap is not training time."""
@@ -50,7 +51,7 @@ def suite_progress(out: Path, suites: list[tuple[str, int]], scale: float, final
     seen: set[str] = set()
     result = []
     for suite, seeds in suites:
-        specs = ex.plan(suite, scale=scale, seeds=seeds)
+        specs = suites_lab.plan(suite, scale=scale, seeds=seeds)
         shared = finished = evaluated = running = total = done = 0
         for spec in specs:
             run_dir = Path(out) / suite / spec.id

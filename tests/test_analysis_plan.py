@@ -8,15 +8,16 @@ import pytest
 
 from lab import analysis_plan as ap
 from lab import experiment as ex
+from lab import suites
 
 
 def make(suite: str, **kw) -> ap.Plan:
-    names = [c.name for c in ex.conditions(suite)]
+    names = [c.name for c in suites.conditions(suite)]
     return ap.default_plan(suite, names, list(range(5)), episodes_per_point=200, final_episodes=500, **kw)
 
 
 def test_every_suite_has_planned_tests_over_its_own_conditions():
-    for suite in ex.SUITES:
+    for suite in suites.SUITES:
         plan = make(suite)
         assert plan.tests and plan.primary == "auc" and set(plan.secondary) == {"checkpoint", "auc_greedy", "auc_late"}
         assert {c for t in plan.tests for side in (t.x, *t.than) for c in side} <= set(plan.conditions)
@@ -72,7 +73,7 @@ def test_a_retrospective_plan_notes_the_runs_it_saw_and_a_cut_ledger_line_is_ski
 
 def test_experiment_writes_the_plan_before_its_first_run_naming_what_had_finished(tmp_path):
     cfg = ex.ExperimentConfig(suite="ordering", out=str(tmp_path), scale=0.01, seeds=2, eval_episodes=8, plot=False)
-    specs = ex.plan("ordering", scale=0.01, seeds=2)
+    specs = suites.plan("ordering", scale=0.01, seeds=2)
     ex.write_manifest(cfg, specs)
     ex.ensure_analysis_plan(cfg, specs)
     plan = ap.read_plan(tmp_path / "ordering")

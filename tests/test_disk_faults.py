@@ -10,7 +10,6 @@ import errno
 import json
 import time
 import logging
-import os
 import signal
 import subprocess
 import threading

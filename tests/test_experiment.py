@@ -14,22 +14,23 @@ from cli import app
 from common import run_folder
 from lab import analysis_plan
 from lab import experiment as ex
+from lab import suites
 from tests.conftest import alive, children_of, wait_for
 
 B = ["M1S1", "M2S1", "M2S2", "M3S2", "M3S3"]
 
 
 def names(suite, scale=1.0):
-    return [c.name for c in ex.conditions(suite, scale)]
+    return [c.name for c in suites.conditions(suite, scale)]
 
 
 def by_name(suite, scale=1.0):
-    return {c.name: c.curriculum for c in ex.conditions(suite, scale)}
+    return {c.name: c.curriculum for c in suites.conditions(suite, scale)}
 
 
 def test_every_suite_starts_with_the_baseline():
-    for suite in ex.SUITES:
-        assert ex.conditions(suite)[0].curriculum == {"name": "target"}
+    for suite in suites.SUITES:
+        assert suites.conditions(suite)[0].curriculum == {"name": "target"}
 
 
 def test_trajectory_suite_is_a_b_c_regular_at_the_default_pacing():
@@ -62,29 +63,29 @@ def test_teacher_suite_hands_over_where_manual_b_starts_its_target_segment():
 
 
 def test_scale_multiplies_every_frame_count():
-    specs = ex.plan("teacher", scale=0.01, seeds=2)
+    specs = suites.plan("teacher", scale=0.01, seeds=2)
     assert {s.frames for s in specs} == {50_000} and {s.eval_every for s in specs} == {2_500}
     cur = {s.condition.name: s.curriculum() for s in specs}
     assert cur["online"]["teacher_frames"] == 20_000 and cur["manualB"]["pacing"] == 5_000
     assert by_name("pacing", 0.001)["pace300K"]["pacing"] == 300
-    assert ex.plan("trajectory", scale=1.0)[0].eval_every * ex.EVAL_POINTS == ex.BUDGET == 5_000_000
+    assert suites.plan("trajectory", scale=1.0)[0].eval_every * suites.EVAL_POINTS == suites.BUDGET == 5_000_000
 
 
 def test_seeds_give_each_condition_its_runs_and_the_curriculum_seed():
-    specs = ex.plan("ordering", seeds=3, first_seed=2)
+    specs = suites.plan("ordering", seeds=3, first_seed=2)
     assert len(specs) == 4 * 3
     assert sorted({s.seed for s in specs}) == [2, 3, 4]
     assert len({s.id for s in specs}) == len(specs)
     assert all(s.curriculum()["seed"] == s.seed for s in specs)
-    assert [s.id for s in ex.plan("ordering", seeds=1, only=("anti",))] == ["anti-s0"]
+    assert [s.id for s in suites.plan("ordering", seeds=1, only=("anti",))] == ["anti-s0"]
     with pytest.raises(ValueError, match="nope not in suite ordering"):
-        ex.plan("ordering", only=("nope",))
+        suites.plan("ordering", only=("nope",))
     with pytest.raises(ValueError, match="suite must be one of"):
-        ex.conditions("nope")
+        suites.conditions("nope")
 
 
 def test_manual_schedules_give_segments_and_the_handover():
-    spec = {s.condition.name: s for s in ex.plan("ordering", seeds=1)}
+    spec = {s.condition.name: s for s in suites.plan("ordering", seeds=1)}
     segments, handover = spec["regular"].schedule()
     assert [s for _, _, s in segments] == B + ["M3S3"]
     assert segments[0] == (0, 500_000, "M1S1") and segments[-1] == (2_500_000, 5_000_000, "M3S3")
@@ -92,21 +93,21 @@ def test_manual_schedules_give_segments_and_the_handover():
     segments, handover = spec["anti"].schedule()
     assert [s for _, _, s in segments][:5] == B[::-1] and handover == 2_500_000
     assert spec["baseline"].schedule() == ([(0, 5_000_000, "M3S3")], None)
-    teacher = {s.condition.name: s for s in ex.plan("teacher", seeds=1)}
+    teacher = {s.condition.name: s for s in suites.plan("teacher", seeds=1)}
     assert teacher["online"].schedule() == (None, 2_000_000)
 
 
 def test_every_seed_of_the_random_ordering_has_an_order_of_its_own():
-    orders = [tuple(s for _, _, s in spec.schedule()[0][:5]) for spec in ex.plan("ordering", seeds=20, only=("random",))]
+    orders = [tuple(s for _, _, s in spec.schedule()[0][:5]) for spec in suites.plan("ordering", seeds=20, only=("random",))]
     assert all(sorted(o) == sorted(B) for o in orders)
     assert len(set(orders)) == len(orders)  # seeds 0 and 2 once drew the same permutation
     assert tuple(B) not in orders and tuple(B[::-1]) not in orders  # neither regular nor anti
-    assert orders[0] == tuple(s for _, _, s in ex.plan("ordering", seeds=1, only=("random",))[0].schedule()[0][:5])
+    assert orders[0] == tuple(s for _, _, s in suites.plan("ordering", seeds=1, only=("random",))[0].schedule()[0][:5])
 
 
 def test_up_args_carry_the_run_config(tmp_path):
     cfg = ex.ExperimentConfig(suite="teacher", out=str(tmp_path), scale=0.01, workers=1, eval_episodes=4)
-    spec = {s.condition.name: s for s in ex.plan("teacher", scale=0.01, seeds=1)}["online"]
+    spec = {s.condition.name: s for s in suites.plan("teacher", scale=0.01, seeds=1)}["online"]
     args = ex.up_args(spec, cfg, tmp_path / "r", 7000, resume=False)
     flags = {a: args[i + 1] for i, a in enumerate(args[:-1]) if a.startswith("--")}
     assert args[0] == "up" and "--no-resume" in args and "--no-progress" in args
@@ -142,9 +143,9 @@ def test_a_run_is_finished_when_its_summary_shows_the_budget_and_it_is_evaluated
 
 def test_manifest_lists_every_run_and_keeps_earlier_seeds(tmp_path):
     ex.write_manifest(ex.ExperimentConfig(suite="pacing", out=str(tmp_path), seeds=1),
-                      ex.plan("pacing", seeds=1))
+                      suites.plan("pacing", seeds=1))
     ex.write_manifest(ex.ExperimentConfig(suite="pacing", out=str(tmp_path), seeds=1, first_seed=1),
-                      ex.plan("pacing", seeds=1, first_seed=1))
+                      suites.plan("pacing", seeds=1, first_seed=1))
     suite = json.loads((tmp_path / "pacing" / "suite.json").read_text())
     assert len(suite["runs"]) == 10 and suite["baseline"] == "baseline" and suite["budget"] == 5_000_000
     run = json.loads((tmp_path / "pacing" / "pace300K-s1" / "experiment.json").read_text())
@@ -178,7 +179,7 @@ def test_a_final_evaluation_counts_only_with_every_result_on_the_episodes_asked(
 def test_a_trained_run_without_a_checkpoint_to_evaluate_is_reported_failed(tmp_path, caplog):
     cfg = ex.ExperimentConfig(suite="trajectory", out=str(tmp_path), scale=0.01, seeds=1, eval_episodes=4, plot=False,
                               only=("B",))
-    spec = ex.plan("trajectory", scale=0.01, seeds=1, only=("B",))[0]
+    spec = suites.plan("trajectory", scale=0.01, seeds=1, only=("B",))[0]
     run_dir = tmp_path / "trajectory" / "B-s0"
     _fake_finished(run_dir, ex.run_record(spec, cfg.run_options()))
     (run_dir / run_folder.FINAL_EVAL).unlink()
@@ -192,7 +193,7 @@ def test_runs_shared_by_suites_are_copied_not_trained_again(tmp_path):
     # Trajectory B (regular, default pacing) is the ordering suite's "regular" and the baseline is
     # in both: once trajectory ran, the ordering suite only trains anti and random.
     traj = ex.ExperimentConfig(suite="trajectory", out=str(tmp_path), scale=0.01, seeds=1, eval_episodes=4, plot=False)
-    for spec in ex.plan("trajectory", scale=0.01, seeds=1):
+    for spec in suites.plan("trajectory", scale=0.01, seeds=1):
         _fake_finished(tmp_path / "trajectory" / spec.id, ex.run_record(spec, traj.run_options()))
     order = ex.ExperimentConfig(suite="ordering", out=str(tmp_path), scale=0.01, seeds=1, eval_episodes=4, plot=False,
                                 only=("baseline", "regular"))
@@ -203,7 +204,7 @@ def test_runs_shared_by_suites_are_copied_not_trained_again(tmp_path):
     assert ex.finished(regular, 50_000) and not (regular / "checkpoint.pt").exists()
     assert ex.finished(tmp_path / "ordering" / "baseline-s0", 50_000)
     # Re-writing the manifest keeps where the copy came from.
-    ex.write_manifest(order, ex.plan("ordering", scale=0.01, seeds=1, only=("regular",)))
+    ex.write_manifest(order, suites.plan("ordering", scale=0.01, seeds=1, only=("regular",)))
     assert json.loads((regular / "experiment.json").read_text())["copied_from"] == "trajectory/B-s0"
     # The ledger of the suite's analysis plan has both, under the plan written before them.
     assert {e["run"] for e in analysis_plan.ledger(tmp_path / "ordering")} == {"baseline-s0", "regular-s0"}
@@ -212,7 +213,7 @@ def test_runs_shared_by_suites_are_copied_not_trained_again(tmp_path):
 
 def test_a_finished_run_keeps_its_record_and_one_trained_otherwise_is_refused(tmp_path):
     cfg = ex.ExperimentConfig(suite="ordering", out=str(tmp_path), scale=0.01, seeds=1, eval_episodes=4, plot=False)
-    specs = ex.plan("ordering", scale=0.01, seeds=1)
+    specs = suites.plan("ordering", scale=0.01, seeds=1)
     for spec in specs:
         _fake_finished(tmp_path / "ordering" / spec.id, ex.run_record(spec, cfg.run_options()))
     more = dataclasses.replace(cfg, eval_episodes=8)  # a later command evaluates new runs on more episodes
@@ -227,7 +228,7 @@ def test_a_finished_run_keeps_its_record_and_one_trained_otherwise_is_refused(tm
 
 def test_runs_differing_in_seed_frames_curriculum_or_options_are_not_the_same_run(tmp_path):
     cfg = ex.ExperimentConfig(suite="trajectory", out=str(tmp_path), scale=0.01, seeds=1, eval_episodes=4)
-    spec = {s.condition.name: s for s in ex.plan("trajectory", scale=0.01, seeds=1)}["B"]
+    spec = {s.condition.name: s for s in suites.plan("trajectory", scale=0.01, seeds=1)}["B"]
     record = ex.run_record(spec, cfg.run_options())
     _fake_finished(tmp_path / "trajectory" / "B-s0", record)
     here = tmp_path / "ordering" / "regular-s0"

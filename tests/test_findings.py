@@ -5,14 +5,14 @@ from __future__ import annotations
 import pytest
 
 from lab import analysis_plan, findings, plots
-from lab import experiment as ex
+from lab import suites
 from tests.test_plots import make_suite
 
 
 def planned_suite(tmp_path, suite, midpoints, seeds=4, planned_seeds=None):
     """A synthetic suite folder with the default plan written before its 'runs'."""
     suite_dir = make_suite(tmp_path, suite, midpoints, seeds=seeds)
-    names = [c.name for c in ex.conditions(suite)]
+    names = [c.name for c in suites.conditions(suite)]
     plan = analysis_plan.default_plan(suite, names, list(range(planned_seeds or seeds)), episodes_per_point=8,
                                       final_episodes=0)
     analysis_plan.write_plan(suite_dir, plan)
@@ -109,14 +109,14 @@ def test_seeds_beyond_the_plan_are_in_no_test(tmp_path):
 
 @pytest.mark.parametrize("suite", ["trajectory", "pacing", "ordering", "teacher"])
 def test_every_suite_table_has_its_findings_section_with_a_verdict_per_planned_test(tmp_path, suite):
-    midpoints = {c.name: 0.5 for c in ex.conditions(suite, 0.01)}
+    midpoints = {c.name: 0.5 for c in suites.conditions(suite, 0.01)}
     table = plots.results_markdown(plots.load_suite(planned_suite(tmp_path, suite, midpoints, seeds=3)))
     section = table.split("## The paper's findings, by the analysis plan")[1].split("\n## ")[0]
     assert "Every run finished under it as it is now" in section
     for metric in ("auc", "checkpoint", "auc_greedy", "auc_late"):
         assert f"On **{metric}**" in section
     assert len([line for line in section.splitlines() if line.startswith("| ") and "**" in line]) == \
-        len(analysis_plan.planned_tests(suite, [c.name for c in ex.conditions(suite)]))
+        len(analysis_plan.planned_tests(suite, [c.name for c in suites.conditions(suite)]))
 
 
 def test_a_plan_changed_after_a_run_finished_makes_the_analysis_exploratory(tmp_path):

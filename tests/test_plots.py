@@ -18,6 +18,7 @@ from cli import app
 from common import run_folder
 from lab import experiment as ex
 from lab import plots
+from lab import suites
 from services.evaluator import EvalConfig
 
 SCALE = 0.01  # budget 50K frames, evaluated every 2.5K
@@ -33,7 +34,7 @@ def _curve(frames, midpoint, rng, budget):
 def make_suite(tmp_path, suite: str, midpoints: dict[str, float], seeds: int = 4):
     """Run folders like tscl experiment's, with eval.csv curves whose midpoints we choose."""
     cfg = ex.ExperimentConfig(suite=suite, out=str(tmp_path), scale=SCALE, seeds=seeds)
-    specs = ex.plan(suite, scale=SCALE, seeds=seeds)
+    specs = suites.plan(suite, scale=SCALE, seeds=seeds)
     ex.write_manifest(cfg, specs)
     columns = EvalConfig().columns()
     rng = np.random.default_rng(0)

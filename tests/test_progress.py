@@ -10,8 +10,8 @@ import pytest
 from typer.testing import CliRunner
 
 from cli import app
-from lab import experiment as ex
 from lab import progress
+from lab import suites
 
 SCALE = 0.01  # 50K frames a run
 
@@ -35,7 +35,7 @@ def learner_rows(run, rows):
 
 
 def test_runs_shared_by_suites_are_counted_once_and_frames_left_add_up(tmp_path):
-    budget = ex.plan("trajectory", scale=SCALE, seeds=1)[0].frames
+    budget = suites.plan("trajectory", scale=SCALE, seeds=1)[0].frames
     finish(tmp_path / "trajectory" / "baseline-s0", budget)
     finish(tmp_path / "trajectory" / "A-s0", budget, final_episodes=100)  # not on the episodes asked for
     learner_rows(tmp_path / "trajectory" / "B-s1", [(1.0, 10_000), (2.0, 20_000)])  # under way
@@ -90,7 +90,7 @@ def test_the_rates_of_the_last_finished_runs_are_each_over_its_own_training_time
 
 
 def test_tscl_progress_prints_runs_frames_and_time_left(tmp_path):
-    budget = ex.plan("ordering", scale=SCALE, seeds=1)[0].frames
+    budget = suites.plan("ordering", scale=SCALE, seeds=1)[0].frames
     finish(tmp_path / "ordering" / "baseline-s0", budget)
     now = time.time()
     learner_rows(tmp_path / "ordering" / "regular-s0", [(now - 100 + s, 100 * s) for s in range(101)])
