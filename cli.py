@@ -331,9 +331,10 @@ def bench_learn(
     import os
 
     from lab.bench_learn import BenchLearnConfig, reached_text, record, run as measure, summarise
+    from services import settings
 
     with _CliError():
-        check_config(config)
+        settings.check_config(config)
         cfg = BenchLearnConfig(tasks=tuple(task or BenchLearnConfig.tasks), systems=tuple(system or BenchLearnConfig.systems),
                                seeds=seeds, eval_every=eval_every, episodes=episodes, max_frames=max_frames,
                                config=_str(config))
@@ -413,69 +414,11 @@ def _str(x: Optional[Path]) -> Optional[str]:
     return None if x is None else str(x)
 
 
-CONFIG_TABLES = ("up", "learner", "worker", "teacher", "curriculum", "eval", "model", "a2c", "zenoh")
+def _configs(config: Optional[Path], **cli: dict):
+    """The configs of the services among `cli`'s tables, from the file with the options given on top."""
+    from services import settings
 
-
-def _configs(config: Optional[Path], *, zenoh: dict, curriculum: Optional[dict] = None, **sections: dict):
-    """Build the named service configs from the TOML file, then the CLI overrides on top."""
-    from common.config import ConfigError, build, load_toml, overrides, section
-    from services.learner import LearnerConfig
-    from services.teacher import TeacherConfig
-    from services.up import UpConfig
-    from services.worker import WorkerConfig
-
-    from services.evaluator import EvalConfig
-
-    classes = {"up": UpConfig, "learner": LearnerConfig, "worker": WorkerConfig, "teacher": TeacherConfig, "eval": EvalConfig}
-    data = load_toml(config)
-    unknown = [t for t in data if t not in CONFIG_TABLES]
-    if unknown:  # a misspelt table would otherwise be ignored, and the run go on without it
-        raise ConfigError(f"config file {str(config)!r}: {unknown[0]!r} is not a known table; "
-                          f"the tables are {', '.join(CONFIG_TABLES)}")
-    curriculum = curriculum or {}
-    zen = {**section(data, "zenoh"), **overrides(**zenoh)}
-    out = {}
-    for name, cli in sections.items():
-        values = {**section(data, name), **overrides(**cli)}
-        if name in ("learner", "worker", "eval"):
-            values = {"model": section(data, "model"), **values}
-        if name in ("learner", "worker", "teacher", "eval"):
-            values = {"zenoh": zen, **values}
-        if name == "learner":
-            values = {"a2c": section(data, "a2c"), **values}
-        if name == "teacher":
-            values = {"curriculum": {**section(data, "curriculum"), **overrides(**curriculum)}, **values}
-        out[name] = build(classes[name], values, name)
-    return out
-
-
-def _check_curriculum_options(cur: dict, name: Optional[str]) -> None:
-    """Options for a curriculum that will not run would be silently unused: refuse them. `name` is
-    the curriculum that runs (None: no teacher)."""
-    given = [f"--{k.replace('_', '-')}" for k, v in cur.items() if k not in ("name", "seed") and v is not None]
-    if given and name is None:
-        raise ValueError(f"{', '.join(given)} {'needs' if len(given) == 1 else 'need'} a teacher: give --curriculum "
-                         "(or a [curriculum] table)")
-    manual = [g for g in given if g in ("--trajectory", "--pacing", "--ordering")]
-    if manual and name != "manual":
-        raise ValueError(f"{', '.join(manual)} {'sets' if len(manual) == 1 else 'set'} the manual curriculum's schedule; the curriculum is {name} "
-                         "(give --curriculum manual)")
-
-
-def check_config(config: Optional[Path]) -> None:
-    """Build every service's config from the file, as the runs a tool starts will: a bad value
-    fails at once, not when a run that uses it starts."""
-    from common.config import load_toml
-    from services.up import check_tables
-
-    _configs(config, zenoh={}, up={}, learner={}, worker={}, teacher={}, eval={})
-    check_tables(load_toml(config))
-
-
-def _toml_tables(config: Optional[Path]) -> set[str]:
-    from common.config import load_toml
-
-    return set(load_toml(config))
+    return settings.configs(config, tuple(t for t in cli if t in settings.SERVICES), **cli)
 
 
 def _zenoh_client(connect, zenoh_config) -> dict:
@@ -506,11 +449,12 @@ def up(
     config: ConfigOpt = None,
 ):
     """Run the whole system on this machine: embedded router, learner, workers, and a teacher with --curriculum."""
+    from services import settings
     from services import up as up_service
 
     with _CliError():
         cur = dict(name=curriculum, trajectory=trajectory, pacing=pacing, ordering=ordering, teacher_frames=teacher_frames)
-        with_teacher = curriculum is not None or "curriculum" in _toml_tables(config)
+        with_teacher = curriculum is not None or "curriculum" in settings.tables_in(config)
         cfgs = _configs(
             config, zenoh={}, curriculum=cur, teacher={}, eval=dict(device=device),
             up=dict(run=run, listen=listen, workers=workers, envs_per_worker=envs_per_worker, frames=frames,
@@ -518,7 +462,7 @@ def up(
                     eval_every=eval_every, eval_episodes=eval_episodes),
             learner=dict(device=device), worker={},
         )
-        _check_curriculum_options(cur, cfgs["teacher"].curriculum.name if with_teacher else None)
+        settings.check_curriculum_options(cur, cfgs["teacher"].curriculum.name if with_teacher else None)
         from common.config import load_toml
         from common.subtasks import DEFAULT_GRID
 
@@ -617,12 +561,14 @@ def teacher(
     config: ConfigOpt = None,
 ):
     """Run the teacher alone: turns episode returns into subtask assignments and publishes each decision."""
+    from services import settings
+
     with _CliError():
         cur = dict(name=curriculum, trajectory=trajectory, pacing=pacing, ordering=ordering,
                    teacher_frames=teacher_frames, seed=seed)
         cfg = _configs(config, zenoh=_zenoh_client(connect, zenoh_config), curriculum=cur,
                        teacher=dict(run=run, run_dir=_str(run_dir), resume=resume))["teacher"]
-        _check_curriculum_options(cur, cfg.curriculum.name)
+        settings.check_curriculum_options(cur, cfg.curriculum.name)
     from services import teacher as teacher_service
 
     with _CliError():
@@ -752,9 +698,10 @@ def experiment(
     from lab import experiment as experiment_service
     from lab import progress as progress_lab
     from lab import suites as suites_lab
+    from services import settings
 
     with _CliError():
-        check_config(config)
+        settings.check_config(config)
         cfgs = [experiment_service.ExperimentConfig(
             suite=name, out=str(out), scale=scale, seeds=n, first_seed=first_seed, jobs=jobs, only=tuple(only or ()),
             workers=workers, envs_per_worker=envs_per_worker, mode=mode, eval_episodes=eval_episodes,

@@ -62,6 +62,37 @@ def build(cls: type[T], values: dict[str, Any], where: str) -> T:
         raise ConfigError(msg if msg.startswith(where.rsplit(".", 1)[-1] + ".") else f"{where}: {msg}") from None
 
 
+def nested_tables(cls: type) -> list[str]:
+    """The fields of a config dataclass that are dataclasses themselves: each is filled from the table of its name."""
+    hints = typing.get_type_hints(cls)
+    return [f.name for f in dataclasses.fields(cls) if f.init and dataclasses.is_dataclass(hints[f.name])]
+
+
+def known_tables(classes: dict[str, type]) -> tuple[str, ...]:
+    """The tables a config file may hold: one per class, and one per nested section of any of them."""
+    nested = [t for cls in classes.values() for t in nested_tables(cls) if t not in classes]
+    return tuple(classes) + tuple(dict.fromkeys(nested))
+
+
+def assemble(classes: dict[str, type], data: dict[str, Any], cli: dict[str, dict[str, Any]],
+             tables: tuple[str, ...], where: str = "config file") -> dict[str, Any]:
+    """Build each class of `classes` ({table: dataclass}) from a TOML file's tables and the CLI's options.
+
+    The rule, for every class alike: a nested section (`model`, `a2c`, `zenoh`, `curriculum`) is
+    filled from the table of its name, shared by every class that has one; then the class's own
+    table; then the CLI's options ({table: {key: value}}, the options given), each over the last.
+    A table not in `tables` is refused: misspelt, it would be ignored and the run go on without it.
+    """
+    unknown = [t for t in data if t not in tables]
+    if unknown:
+        raise ConfigError(f"{where}: {unknown[0]!r} is not a known table; the tables are {', '.join(tables)}")
+    out = {}
+    for name, cls in classes.items():
+        values = {t: {**section(data, t), **cli.get(t, {})} for t in nested_tables(cls)}
+        out[name] = build(cls, {**values, **section(data, name), **cli.get(name, {})}, name)
+    return out
+
+
 def overrides(**values: Any) -> dict[str, Any]:
     """The CLI options the user actually gave (typer passes None for the others)."""
     return {k: v for k, v in values.items() if v is not None}

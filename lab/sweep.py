@@ -104,8 +104,8 @@ def _check_setting(s: Setting) -> None:
     the run gets them (`configs/<setting>.toml`), so the round trip is checked too."""
     import tempfile
 
-    from cli import check_config
     from common.config import dump_toml
+    from services.settings import check_config
 
     with tempfile.TemporaryDirectory() as tmp:
         config = Path(tmp) / "setting.toml"

@@ -1,0 +1,56 @@
+"""Every service's settings from dataclass defaults, a TOML file and command-line options.
+
+The tables of a config file are the services' own (`[up]`, `[learner]`, `[worker]`,
+`[teacher]`, `[eval]`) and the sections they share (`[model]`, `[a2c]`, `[zenoh]`,
+`[curriculum]`), each filling the nested field of its name in every service that has one
+(`common.config.assemble`). `tscl` commands, `tscl experiment` and `tscl sweep` all build
+their configs here, so a value is checked the same way wherever it comes from.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from common.config import assemble, known_tables, load_toml, overrides
+from services.evaluator import EvalConfig
+from services.learner import LearnerConfig
+from services.teacher import TeacherConfig
+from services.up import UpConfig, check_tables
+from services.worker import WorkerConfig
+
+SERVICES = {"up": UpConfig, "learner": LearnerConfig, "worker": WorkerConfig, "teacher": TeacherConfig, "eval": EvalConfig}
+TABLES = known_tables(SERVICES)
+"""up, learner, worker, teacher, eval, zenoh, model, a2c, curriculum."""
+MANUAL_OPTIONS = ("trajectory", "pacing", "ordering")
+
+
+def configs(path: str | Path | None, names: tuple[str, ...], **cli: dict[str, Any]) -> dict[str, Any]:
+    """The configs of the services `names`, from the file at `path` with the CLI's options on top
+    ({table: {option: value or None}}; None is an option not given)."""
+    given = {table: overrides(**values) for table, values in cli.items()}
+    return assemble({n: SERVICES[n] for n in names}, load_toml(path), given, TABLES, f"config file {str(path)!r}")
+
+
+def tables_in(path: str | Path | None) -> set[str]:
+    return set(load_toml(path))
+
+
+def check_config(path: str | Path | None) -> None:
+    """Build every service's config from the file, as the runs a tool starts will, and refuse what
+    `tscl up` would replace: a bad value fails at once, not when a run that uses it starts."""
+    configs(path, tuple(SERVICES))
+    check_tables(load_toml(path))
+
+
+def check_curriculum_options(cur: dict[str, Any], name: str | None) -> None:
+    """Options for a curriculum that will not run would be silently unused: refuse them. `name` is
+    the curriculum that runs (None: no teacher)."""
+    given = [f"--{k.replace('_', '-')}" for k, v in cur.items() if k not in ("name", "seed") and v is not None]
+    if given and name is None:
+        raise ValueError(f"{', '.join(given)} {'needs' if len(given) == 1 else 'need'} a teacher: give --curriculum "
+                         "(or a [curriculum] table)")
+    manual = [g for g in given if g[2:] in MANUAL_OPTIONS]
+    if manual and name != "manual":
+        raise ValueError(f"{', '.join(manual)} {'sets' if len(manual) == 1 else 'set'} the manual curriculum's schedule; "
+                         f"the curriculum is {name} (give --curriculum manual)")
