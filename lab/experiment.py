@@ -151,21 +151,27 @@ def final_args(run_dir: Path, cfg: ExperimentConfig) -> list[str]:
     return args + (["--config", cfg.config] if cfg.config else [])
 
 
+def run_tables(spec: RunSpec, cfg: ExperimentConfig, run_dir: Path, port: int) -> dict[str, dict]:
+    """The config of one run's `tscl up`: the command's --config tables, with the run's [up] and
+    [curriculum] settings over them (the curriculum's seed is [up] seed's)."""
+    from common.config import load_toml
+
+    tables = load_toml(cfg.config)
+    up = {**tables.get("up", {}), "run": spec.id, "run_dir": str(run_dir), "listen": f"tcp/127.0.0.1:{port}",
+          "frames": spec.frames, "seed": spec.seed, "eval_every": spec.eval_every, "progress": False}
+    up.update({k: v for k, v in (("workers", cfg.workers), ("envs_per_worker", cfg.envs_per_worker), ("mode", cfg.mode),
+                                 ("eval_episodes", cfg.eval_episodes)) if v is not None})
+    return {**tables, "up": up, "curriculum": {**tables.get("curriculum", {}), **spec.condition.curriculum}}
+
+
 def up_args(spec: RunSpec, cfg: ExperimentConfig, run_dir: Path, port: int, resume: bool) -> list[str]:
-    """The `tscl up` command line of one run."""
-    cur = spec.curriculum()
-    args = ["up", "--run", spec.id, "--run-dir", str(run_dir), "--listen", f"tcp/127.0.0.1:{port}",
-            "--frames", str(spec.frames), "--seed", str(spec.seed), "--eval-every", str(spec.eval_every),
-            "--no-progress", "--resume" if resume else "--no-resume", "--curriculum", cur["name"]]
-    for key, flag in (("trajectory", "--trajectory"), ("pacing", "--pacing"), ("ordering", "--ordering"),
-                      ("teacher_frames", "--teacher-frames")):
-        if key in cur:
-            args += [flag, str(cur[key])]
-    for value, flag in ((cfg.workers, "--workers"), (cfg.envs_per_worker, "--envs-per-worker"), (cfg.mode, "--mode"),
-                        (cfg.eval_episodes, "--eval-episodes"), (cfg.config, "--config")):
-        if value is not None:
-            args += [flag, str(value)]
-    return args
+    """The `tscl up` command line of one run, its settings written to the run's up.toml."""
+    from common.checkpoint import write_atomic
+    from common.config import dump_toml
+
+    path = run_dir / run_folder.RUN_CONFIG
+    write_atomic(path, dump_toml(run_tables(spec, cfg, run_dir, port)).encode())
+    return ["up", "--config", str(path), "--resume" if resume else "--no-resume"]
 
 
 def _free_port() -> int:
@@ -279,7 +285,7 @@ def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> dict[str, dic
     return records
 
 
-KEPT_ON_RESTART = (run_folder.EXPERIMENT, run_folder.UP_LOG)
+KEPT_ON_RESTART = (run_folder.EXPERIMENT, run_folder.UP_LOG, run_folder.RUN_CONFIG)
 """What a run started afresh keeps of its folder: what it is, and the log of every attempt."""
 
 

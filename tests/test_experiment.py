@@ -6,6 +6,7 @@ import dataclasses
 import json
 import signal
 import threading
+import tomllib
 
 import pytest
 from typer.testing import CliRunner
@@ -15,6 +16,7 @@ from common import run_folder
 from lab import analysis_plan
 from lab import experiment as ex
 from lab import suites
+from services import settings
 from tests.conftest import alive, children_of, wait_for
 
 B = ["M1S1", "M2S1", "M2S2", "M3S2", "M3S3"]
@@ -105,17 +107,21 @@ def test_every_seed_of_the_random_ordering_has_an_order_of_its_own():
     assert orders[0] == tuple(s for _, _, s in suites.plan("ordering", seeds=1, only=("random",))[0].schedule()[0][:5])
 
 
-def test_up_args_carry_the_run_config(tmp_path):
-    cfg = ex.ExperimentConfig(suite="teacher", out=str(tmp_path), scale=0.01, workers=1, eval_episodes=4)
+def test_a_run_gets_its_settings_as_a_toml_file(tmp_path):
+    config = tmp_path / "user.toml"
+    config.write_text("[a2c]\nlr = 0.002\n[up]\nworkers = 3\n")
+    cfg = ex.ExperimentConfig(suite="teacher", out=str(tmp_path), scale=0.01, workers=1, eval_episodes=4, config=str(config))
     spec = {s.condition.name: s for s in suites.plan("teacher", scale=0.01, seeds=1)}["online"]
-    args = ex.up_args(spec, cfg, tmp_path / "r", 7000, resume=False)
-    flags = {a: args[i + 1] for i, a in enumerate(args[:-1]) if a.startswith("--")}
-    assert args[0] == "up" and "--no-resume" in args and "--no-progress" in args
-    assert flags["--listen"] == "tcp/127.0.0.1:7000" and flags["--frames"] == "50000"
-    assert flags["--curriculum"] == "online" and flags["--teacher-frames"] == "20000"
-    assert flags["--eval-every"] == "2500" and flags["--seed"] == "0" and flags["--workers"] == "1"
-    assert flags["--eval-episodes"] == "4" and flags["--run"] == "online-s0" and "--pacing" not in flags
-    assert "--resume" in ex.up_args(spec, cfg, tmp_path / "r", 7000, resume=True)
+    run_dir = tmp_path / "r"
+    run_dir.mkdir()
+    args = ex.up_args(spec, cfg, run_dir, 7000, resume=False)
+    assert args == ["up", "--config", str(run_dir / run_folder.RUN_CONFIG), "--no-resume"]
+    tables = tomllib.loads((run_dir / run_folder.RUN_CONFIG).read_text())
+    assert tables["up"] == {"workers": 1, "run": "online-s0", "run_dir": str(run_dir), "listen": "tcp/127.0.0.1:7000",
+                            "frames": 50_000, "seed": 0, "eval_every": 2500, "progress": False, "eval_episodes": 4}
+    assert tables["curriculum"] == {"name": "online", "teacher_frames": 20_000} and tables["a2c"] == {"lr": 0.002}
+    assert ex.up_args(spec, cfg, run_dir, 7000, resume=True)[-1] == "--resume"
+    settings.check_config(run_dir / run_folder.RUN_CONFIG)  # what tscl up will accept
 
 
 def write_eval_rows(run_dir, frames):
