@@ -39,8 +39,7 @@ from pathlib import Path
 
 import msgpack
 
-from common import messages, topics
-from common import run_folder
+from common import messages, run_folder, topics
 from common.lifecycle import lower_priority
 from common.model import ModelConfig
 from common.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session

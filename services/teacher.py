@@ -28,8 +28,7 @@ from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 
-from common import messages, topics
-from common import run_folder
+from common import messages, run_folder, topics
 from common.curricula import CurriculumConfig, EpisodeResult
 from common.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session, reliable_publisher
 

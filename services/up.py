@@ -21,9 +21,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from common import messages, topics
-from common import run_folder
+from common import messages, run_folder, topics
 from common.transport import DEFAULT_ENDPOINT, Rejections, ZenohOptions, decode_or_count, open_session
+from services import evaluator as evaluator_service
+from services import learner as learner_service
+from services import teacher as teacher_service
+from services import worker as worker_service
 from services.learner import Mode
 
 log = logging.getLogger("tscl.up")
@@ -108,7 +111,7 @@ def check_tables(data: dict) -> None:
                 raise ValueError(f"{table}.{key} is set by tscl up from {keys[key]}; set that instead")
 
 
-def _child(target: str, cfg: Any, log_path: str) -> None:
+def _child(target: Callable[[Any], Any], cfg: Any, log_path: str) -> None:
     """Spawned child: stop when `tscl up` dies, send its output to its log file, then run the service's main()."""
     from common.lifecycle import stop_with_parent
 
@@ -116,14 +119,14 @@ def _child(target: str, cfg: Any, log_path: str) -> None:
     fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
     os.dup2(fd, 1)
     os.dup2(fd, 2)
-    module, func = target.rsplit(".", 1)
-    getattr(__import__(module, fromlist=[func]), func)(cfg)
+    target(cfg)
 
 
 @dataclass
 class Child:
     name: str
-    target: str
+    target: Callable[[Any], Any]
+    """The service's main, run in the spawned child (passed by reference: the child imports its module)."""
     make_cfg: Callable[[bool], Any]
     """Builds the child's config; the flag says whether this start is a restart."""
     proc: Any = None
@@ -201,25 +204,23 @@ def _run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_c
     child_zenoh = ZenohOptions(mode="client", connect=(up.listen,))
     learner_cfg = dataclasses.replace(learner_cfg, run=up.run, run_dir=str(folder), max_frames=up.frames,
                                       mode=up.mode, seed=up.seed, zenoh=child_zenoh)
-    children = [Child("learner", "services.learner.main",
+    children = [Child("learner", learner_service.main,
                       lambda restart: dataclasses.replace(learner_cfg, resume=up.resume or restart))]
     if teacher_cfg is not None:
         teacher_cfg = dataclasses.replace(teacher_cfg, run=up.run, run_dir=str(folder), zenoh=child_zenoh,
                                           curriculum=dataclasses.replace(teacher_cfg.curriculum, seed=up.seed))
-        children.append(Child("teacher", "services.teacher.main",
+        children.append(Child("teacher", teacher_service.main,
                               lambda restart: dataclasses.replace(teacher_cfg, resume=up.resume or restart)))
     if up.eval_every:
-        from services.evaluator import EvalConfig
-
-        eval_cfg = dataclasses.replace(eval_cfg or EvalConfig(), run=up.run, run_dir=str(folder), eval_every=up.eval_every,
+        eval_cfg = dataclasses.replace(eval_cfg or evaluator_service.EvalConfig(), run=up.run, run_dir=str(folder), eval_every=up.eval_every,
                                        episodes=up.eval_episodes, max_frames=up.frames, seed=up.seed,
                                        model=learner_cfg.model, zenoh=child_zenoh)
-        children.append(Child("evaluator", "services.evaluator.main",
+        children.append(Child("evaluator", evaluator_service.main,
                               lambda restart: dataclasses.replace(eval_cfg, resume=up.resume or restart)))
     for i in range(up.workers):
         wcfg = dataclasses.replace(worker_cfg, run=up.run, worker_id=f"w{i}", envs=up.envs_per_worker,
                                    subtask=up.subtask, seed=up.seed, zenoh=child_zenoh)
-        children.append(Child(f"w{i}", "services.worker.main", lambda restart, c=wcfg: c))
+        children.append(Child(f"w{i}", worker_service.main, lambda restart, c=wcfg: c))
     for name in (run_folder.CONFIG, run_folder.SUMMARY):
         remove_stale_temps(folder / name)  # left by a kill of the last `tscl up` mid-write
     write_atomic(folder / run_folder.CONFIG, json.dumps({
