@@ -12,7 +12,6 @@ Wiring only: the maths lives in `common.a2c` behind `common.training.Trainer`.
 
 from __future__ import annotations
 
-import collections
 import logging
 import threading
 import time
@@ -21,11 +20,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from common import messages, topics
-from common import run_folder
+from common import messages, run_folder, topics
 from common.a2c import A2CConfig
 from common.model import ModelConfig
 from common.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session, reliable_publisher
+from services.rounds import RolloutCheck, Rounds
 
 log = logging.getLogger("tscl.learner")
 
@@ -150,7 +149,7 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
     inbox = Inbox(cfg.inbox_capacity, cfg.max_message_bytes)
     live = LiveSet()
     latest = {"payload": messages.encode(trainer.weights(cfg.mode))}
-    counts = {"dropped_stale": 0, "skipped_nonfinite": 0}
+    counts = {"skipped_nonfinite": 0}
 
     with open_session(cfg.zenoh) as session:
         weights_pub = reliable_publisher(session, topics.weights(cfg.run))
@@ -160,36 +159,12 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
         session.declare_queryable(topics.weights(cfg.run), lambda q: q.reply(q.key_expr, latest["payload"]))
         token = session.liveliness().declare_token(topics.alive(cfg.run, "learner", "learner"))
 
-        # The last 4096 rollouts' ids, for replays: a dict, since `in` on a deque of them scanned
-        # it all (about 3% of the learner's CPU).
-        seen: collections.OrderedDict[tuple[str, int, int], None] = collections.OrderedDict()
-
-        memory_width = 2 * cfg.model.memory_size if cfg.model.use_memory else None
-
-        def accept(msg: messages.Trajectory) -> None:
-            if max(int(msg.tokens.max()), int(msg.last_tokens.max())) >= cfg.model.vocab_size:
-                raise ValueError(f"token id outside the vocabulary of {cfg.model.vocab_size}")
-            for c, (name, n) in enumerate((("type", cfg.model.n_types), ("colour", cfg.model.n_colors), ("state", cfg.model.n_states))):
-                if max(int(msg.images[..., c].max()), int(msg.last_images[..., c].max())) >= n:
-                    raise ValueError(f"image {name} ids must be < {n}")
-            if (msg.tokens[..., 0] == 0).any() or (msg.last_tokens[:, 0] == 0).any():
-                raise ValueError("every mission needs at least one token")
-            width = None if msg.memory is None else msg.memory.shape[1]
-            if width != memory_width:
-                raise ValueError(f"trajectory memory of width {'none' if width is None else width}, the model's is "
-                                 f"{'none' if memory_width is None else memory_width} "
-                                 "(do the workers run the learner's [model] config?)")
-            ident = (msg.worker, msg.seq, msg.policy_version)
-            if ident in seen:
-                raise ValueError(f"replayed rollout {msg.seq} of {msg.worker} at version {msg.policy_version}")
-            seen[ident] = None
-            if len(seen) > 4096:
-                seen.popitem(last=False)
+        check = RolloutCheck(cfg.model)
 
         reported = [time.monotonic()]
 
         def counters() -> dict[str, float]:
-            return {"counts/dropped_stale": counts["dropped_stale"], "counts/dropped_inbox": inbox.dropped + inbox.oversized,
+            return {"counts/dropped_stale": rounds.dropped_stale, "counts/dropped_inbox": inbox.dropped + inbox.oversized,
                     "counts/rejected": rejections.total, "counts/skipped_nonfinite": counts["skipped_nonfinite"],
                     "counts/save_errors": faults.count}
 
@@ -199,23 +174,12 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
                 source="learner", version=trainer.version, frames=trainer.frames, time=time.time(),
                 values={k: float(v) for k, v in values.items()})))
 
-        rounds = cfg.mode != "async"
-        max_lag = {"sync": 0, "pipelined": 1, "async": cfg.max_policy_lag}[cfg.mode]
-        # pipelined: a worker's rollouts that arrived while one of its own was already in the round.
-        early: dict[str, collections.deque] = collections.defaultdict(collections.deque)
+        rounds = Rounds(cfg.mode, max_policy_lag=cfg.max_policy_lag, max_rollouts=cfg.max_rollouts_per_update,
+                        round_timeout_s=cfg.round_timeout_s)
 
         def next_batch() -> list[messages.Trajectory]:
-            """Block until there is something to train on (or stop); apply the mode's rules."""
-            pending: dict[str, messages.Trajectory] = {}
-            round_start = None
-            for worker, queue in early.items():
-                while queue and worker not in pending:
-                    msg = queue.popleft()
-                    if 0 <= trainer.version - msg.policy_version <= max_lag:
-                        pending[worker] = msg
-                        round_start = round_start or time.monotonic()
-                    else:
-                        counts["dropped_stale"] += 1
+            """Block until there is something to train on (or stop), by the mode's rules (services.rounds)."""
+            rounds.start(trainer.version)
             while not stop.is_set():
                 item = inbox.get(timeout=0.1)
                 if time.monotonic() - reported[0] >= 2.0:
@@ -223,29 +187,12 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
                     # worker that missed the last ones only sends rollouts this learner drops as stale.
                     publish_metrics(counters())
                     weights_pub.put(latest["payload"])
-                if item is not None:
-                    msg = decode_or_count(item[1], item[0], messages.Trajectory, rejections, accept)
-                    if msg is None:
-                        continue
-                    lag = trainer.version - msg.policy_version
-                    if lag < 0 or lag > max_lag:
-                        counts["dropped_stale"] += 1
-                        continue
-                    if not rounds:
-                        pending[f"{msg.worker}/{msg.seq}"] = msg
-                        if len(pending) >= cfg.max_rollouts_per_update or len(inbox) == 0:
-                            return list(pending.values())
-                    elif msg.worker in pending and cfg.mode == "pipelined":
-                        early[msg.worker].append(msg)
-                    else:
-                        pending[msg.worker] = msg
-                        round_start = round_start or time.monotonic()
-                if rounds and pending:
-                    missing = live.snapshot() - set(pending)
-                    if not missing or time.monotonic() - round_start > cfg.round_timeout_s:
-                        if missing:
-                            log.info("round %d went ahead without %s", trainer.version, ", ".join(sorted(missing)))
-                        return list(pending.values())
+                msg = None if item is None else decode_or_count(item[1], item[0], messages.Trajectory, rejections, check)
+                batch = (msg is not None and rounds.offer(msg, len(inbox) == 0)) or rounds.poll(live.snapshot())
+                if batch:
+                    if rounds.left_out:
+                        log.info("round %d went ahead without %s", trainer.version, ", ".join(sorted(rounds.left_out)))
+                    return batch
             return []
 
         weights_pub.put(latest["payload"])

@@ -1,0 +1,118 @@
+"""The learner's batching rules (services.rounds), driven without a network or a clock."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from common import messages as m
+from common.model import ModelConfig
+from services.rounds import RolloutCheck, Rounds
+from tests.test_messages import make_rollout
+
+
+class Clock:
+    def __init__(self):
+        self.t = 100.0
+
+    def __call__(self):
+        return self.t
+
+
+def msg(worker: str, version: int, seq: int = 0) -> m.Trajectory:
+    """A rollout the default model can train on (every mission starts with a token)."""
+    r = make_rollout()
+    r.tokens, r.last_tokens = np.maximum(r.tokens, 1), np.maximum(r.last_tokens, 1)
+    return m.Trajectory.from_rollout(r, worker=worker, seq=seq, policy_version=version, subtasks=["M1S1"] * r.num_envs)
+
+
+def make(mode: str, **kw) -> tuple[Rounds, Clock]:
+    clock = Clock()
+    opts = dict(max_policy_lag=4, max_rollouts=2, round_timeout_s=5.0, clock=clock) | kw
+    return Rounds(mode, **opts), clock
+
+
+def ids(batch):
+    return [(t.worker, t.policy_version, t.seq) for t in batch]
+
+
+def test_sync_waits_for_every_live_worker_at_the_current_version():
+    rounds, _ = make("sync")
+    rounds.start(7)
+    assert rounds.offer(msg("w0", 7), inbox_empty=True) is None
+    assert rounds.poll({"w0", "w1"}) is None  # w1 is live and missing
+    assert rounds.offer(msg("w1", 6), inbox_empty=True) is None and rounds.dropped_stale == 1  # one version old
+    assert rounds.offer(msg("w1", 8), inbox_empty=True) is None and rounds.dropped_stale == 2  # from the future
+    rounds.offer(msg("w1", 7), inbox_empty=True)
+    assert ids(rounds.poll({"w0", "w1"})) == [("w0", 7, 0), ("w1", 7, 0)] and rounds.left_out == set()
+
+
+def test_sync_goes_ahead_without_a_worker_after_the_timeout_and_keeps_one_rollout_per_worker():
+    rounds, clock = make("sync")
+    rounds.start(3)
+    assert rounds.poll({"w0", "w1"}) is None  # nothing yet: no round to time out
+    rounds.offer(msg("w0", 3, seq=0), inbox_empty=True)
+    rounds.offer(msg("w0", 3, seq=1), inbox_empty=True)  # the newer one stands for w0
+    clock.t += 5.0
+    assert rounds.poll({"w0", "w1"}) is None  # 5 s is not past the timeout
+    clock.t += 0.01
+    assert ids(rounds.poll({"w0", "w1"})) == [("w0", 3, 1)] and rounds.left_out == {"w1"}
+    # A worker that has left (no longer live) is not waited for.
+    rounds.start(4)
+    rounds.offer(msg("w0", 4), inbox_empty=True)
+    assert ids(rounds.poll({"w0"})) == [("w0", 4, 0)]
+
+
+def test_pipelined_rounds_take_rollouts_one_version_old_and_carry_a_second_one_to_the_next_round():
+    rounds, _ = make("pipelined")
+    rounds.start(5)
+    rounds.offer(msg("w0", 4, seq=0), inbox_empty=True)  # one version back: accepted
+    rounds.offer(msg("w0", 5, seq=1), inbox_empty=True)  # w0 is in this round: waits for the next
+    rounds.offer(msg("w1", 3), inbox_empty=True)  # two back: dropped
+    assert rounds.dropped_stale == 1
+    assert ids(rounds.poll({"w0"})) == [("w0", 4, 0)]
+    rounds.start(6)  # the early rollout is one version old now: in this round at once
+    assert ids(rounds.poll({"w0"})) == [("w0", 5, 1)]
+    rounds.offer(msg("w0", 6, seq=2), inbox_empty=True)
+    rounds.offer(msg("w0", 6, seq=3), inbox_empty=True)
+    rounds.poll({"w0"})
+    rounds.start(8)  # the early rollout (version 6) is two versions old by now: dropped
+    assert rounds.poll({"w0"}) is None and rounds.dropped_stale == 2
+
+
+def test_async_trains_on_what_has_arrived_within_the_lag_cap():
+    rounds, _ = make("async", max_policy_lag=2, max_rollouts=3)
+    rounds.start(10)
+    assert rounds.offer(msg("w0", 10, seq=0), inbox_empty=False) is None
+    assert rounds.offer(msg("w0", 7, seq=1), inbox_empty=False) is None and rounds.dropped_stale == 1
+    assert rounds.poll({"w0", "w1"}) is None  # async has no rounds
+    assert ids(rounds.offer(msg("w1", 8), inbox_empty=True)) == [("w0", 10, 0), ("w1", 8, 0)]  # the inbox is empty
+    rounds.start(11)
+    for seq in range(2):
+        assert rounds.offer(msg("w0", 11, seq=seq), inbox_empty=False) is None
+    assert len(rounds.offer(msg("w1", 11), inbox_empty=False)) == 3  # max_rollouts
+
+
+@pytest.mark.parametrize("change, match", [
+    (lambda t: dataclasses.replace(t, tokens=np.full_like(t.tokens, 200)), "outside the vocabulary"),
+    (lambda t: dataclasses.replace(t, images=np.full_like(t.images, 99)), "image type ids must be <"),
+    (lambda t: dataclasses.replace(t, tokens=np.zeros_like(t.tokens)), "at least one token"),
+    (lambda t: dataclasses.replace(t, memory=np.zeros((t.tokens.shape[1], 8), np.float32)), "memory of width 8"),
+])
+def test_a_rollout_the_model_cannot_train_on_is_refused(change, match):
+    with pytest.raises(ValueError, match=match):
+        RolloutCheck(ModelConfig())(change(msg("w0", 1)))
+
+
+def test_a_replayed_rollout_is_refused_and_only_the_last_ones_are_remembered():
+    check = RolloutCheck(ModelConfig())
+    check(msg("w0", 1, seq=0))
+    with pytest.raises(ValueError, match="replayed rollout 0 of w0 at version 1"):
+        check(msg("w0", 1, seq=0))
+    check(msg("w0", 2, seq=0))  # the same seq at another version is another rollout
+    check.REMEMBERED = 2
+    check(msg("w1", 1))
+    check(msg("w1", 2))
+    check(msg("w0", 1, seq=0))  # forgotten by now
