@@ -117,20 +117,9 @@ def bench_env(
     with _CliError():
         if steps < 100 or runs < 1:
             raise ValueError(f"--steps must be >= 100 and --runs >= 1, got {steps} and {runs}")
-    from rich.console import Console
-    from rich.table import Table
+    from lab import bench_env as bench, report
 
-    from lab.bench_env import MULTIROOM_ID, bench_env as measure
-
-    results = measure(steps=steps, runs=runs, seed=seed)
-    reference = next(r for r in results if r.name == MULTIROOM_ID).median
-    table = Table(title=f"env steps/s: median of {runs} runs of {steps} random steps, resets included;\n"
-                        f"ratio = steps/s / {MULTIROOM_ID}'s")
-    for column in ("env", "steps/s (median)", "min..max", "ratio"):
-        table.add_column(column, justify="left" if column == "env" else "right")
-    for r in results:
-        table.add_row(r.name, f"{r.median:,.0f}", f"{min(r.rates):,.0f}..{max(r.rates):,.0f}", f"{r.median / reference:.2f}")
-    Console().print(table)
+    report.show(bench.tables(bench.bench_env(steps=steps, runs=runs, seed=seed), steps=steps, runs=runs))
 
 
 @bench_app.command("teacher")
@@ -143,33 +132,16 @@ def bench_teacher(
     json_out: Annotated[bool, typer.Option("--json", help="Print one JSON line per curriculum instead of a table.")] = False,
 ) -> None:
     """Teacher decisions/s and episode-to-decision delay over zenoh (a router here, the teacher as a process)."""
-    import json
-
-    from lab.bench_teacher import BenchTeacherConfig, run as measure
+    from lab import bench_teacher as bench, report
 
     with _CliError():
-        cfg = BenchTeacherConfig(curricula=tuple(curriculum or ("online", "sampling")), episodes=episodes,
-                                 delay_episodes=delay_episodes, repeats=repeats, window=window)
-    results = measure(cfg)
+        cfg = bench.BenchTeacherConfig(curricula=tuple(curriculum or ("online", "sampling")), episodes=episodes,
+                                       delay_episodes=delay_episodes, repeats=repeats, window=window)
+    results = bench.run(cfg)
     if json_out:
-        for r in results:
-            typer.echo(json.dumps(r))
-        return
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(title=f"teacher over zenoh: {repeats} repeats of {episodes} episodes (at most {window} awaiting "
-                        f"a decision) and of {delay_episodes} sent one at a time")
-    for column in ("curriculum", "decisions/s (median, min-max)", "delay p50 / p99 (ms)",
-                   f"delay at window {window} p50 / p99 (ms)", "teacher CPU per decision, one at a time (ms)"):
-        table.add_column(column, justify="left" if column == "curriculum" else "right")
-    for r in results:
-        table.add_row(r["curriculum"],
-                      f"{r['decisions_per_s']:,.0f} ({r['decisions_per_s_min']:,.0f}-{r['decisions_per_s_max']:,.0f})",
-                      f"{r['delay_ms_p50']:.2f} / {r['delay_ms_p99']:.2f}",
-                      f"{r['loaded_delay_ms_p50']:.2f} / {r['loaded_delay_ms_p99']:.2f}",
-                      f"{r['cpu_ms_per_decision']:.2f}")
-    Console().print(table)
+        typer.echo(report.json_lines(results))
+    else:
+        report.show(bench.tables(results, cfg))
 
 
 @bench_app.command("learner")
@@ -182,25 +154,14 @@ def bench_learner(
     mode: Annotated[Optional[list[str]], typer.Option("--mode", help="sync, pipelined or async (repeatable; default all).")] = None,
 ) -> None:
     """The learner's maximum consumption rate, fed pre-recorded trajectories over zenoh (no workers)."""
-    from lab.bench_learner import BenchLearnerConfig, run as measure
+    from lab import bench_learner as bench, report
 
     with _CliError():
-        cfg = BenchLearnerConfig(subtask=subtask, frames=frames, repeats=repeats, envs=envs, frames_per_env=frames_per_env,
-                                 **({"modes": tuple(mode)} if mode else {}))
-    import os
-
-    load = os.getloadavg()[0]
-    results = measure(cfg)
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(title=f"learner fed recorded {subtask} rollouts ({envs} envs x {frames_per_env} steps), {frames:,} frames, "
-                        f"median of {repeats}; load average {load:.1f} -> {os.getloadavg()[0]:.1f}")
-    for column in ("mode", "frames/s", "updates/s", "seconds"):
-        table.add_column(column, justify="right")
-    for mode, r in results.items():
-        table.add_row(mode, f"{r['fps']:,.0f}", f"{r['updates_per_s']:,.1f}", f"{r['seconds']:.1f}")
-    Console().print(table)
+        cfg = bench.BenchLearnerConfig(subtask=subtask, frames=frames, repeats=repeats, envs=envs,
+                                       frames_per_env=frames_per_env, **({"modes": tuple(mode)} if mode else {}))
+    load = report.Load()
+    results = bench.run(cfg)
+    report.show(bench.tables(results, cfg, load.text()))
 
 
 @bench_app.command("worker")
@@ -214,54 +175,17 @@ def bench_worker(
     json_out: Annotated[bool, typer.Option("--json", help="Print the figures as one JSON line instead of tables.")] = False,
 ) -> None:
     """A worker's CPU per frame and its split (collection, messages, zenoh), vs the same collection in one process."""
-    import json
-    import os
-
-    from lab.bench_worker import BenchWorkerConfig, run as measure
+    from lab import bench_worker as bench, report
 
     with _CliError():
-        cfg = BenchWorkerConfig(subtask=subtask, envs=envs, frames_per_env=frames_per_env, frames=frames, repeats=repeats,
-                                tcp=tcp)
-    load = os.getloadavg()[0]
-    results = measure(cfg)
-    loads = f"load average {load:.1f} -> {os.getloadavg()[0]:.1f}"
+        cfg = bench.BenchWorkerConfig(subtask=subtask, envs=envs, frames_per_env=frames_per_env, frames=frames,
+                                      repeats=repeats, tcp=tcp)
+    load = report.Load()
+    results = bench.run(cfg)
     if json_out:
-        typer.echo(json.dumps({"load": loads, **results}))
-        return
-    from rich.console import Console
-    from rich.table import Table
-
-    p = results["peer"]
-    # (row name, short label in the CPU split, result)
-    workers = [("worker over zenoh (sync rounds)", "", results["worker"])]
-    if tcp:
-        workers.append(("worker, shared memory off", ", TCP", results["worker_tcp"]))
-    table = Table(title=f"a worker in sync rounds over zenoh vs the same collection in one process: {subtask}, {envs} envs x "
-                        f"{frames_per_env} steps, {frames:,} frames, median of {repeats}; {loads}")
-    for column in ("system", "frames/s", "CPU-s / 1K frames", "CPU vs peer"):
-        table.add_column(column, justify="left" if column == "system" else "right")
-    for name, _, w in workers:
-        table.add_row(name, f"{w['fps']:,.0f}", f"{w['cpu_s_per_kframe']:.3f}", f"{w['cpu_s_per_kframe'] / p['cpu_s_per_kframe']:.2f}x")
-    table.add_row("in-process peer (no messages)", f"{p['fps']:,.0f}", f"{p['cpu_s_per_kframe']:.3f}", "1.00x")
-    split = Table(title=f"the worker's CPU: share, and ms per rollout of {envs * frames_per_env} frames")
-    split.add_column("")
-    parts = ("collect", "receive", "send", "zenoh_threads", "rest", "transport")
-    for column in parts:
-        split.add_column(column.replace("_", " "), justify="right")
-    for _, what, w in workers:
-        per_rollout = w["cpu_s_per_kframe"] * envs * frames_per_env  # CPU-s per 1K frames -> ms per rollout
-        split.add_row(f"share{what}", *(f"{100 * w[f'{k}_share']:.1f}%" for k in parts))
-        split.add_row(f"ms{what}", *(f"{w[f'{k}_share'] * per_rollout:.2f}" for k in parts))
-    wm = results["weights"]
-    weights = Table(title=f"one weights message in one process ({wm['bytes']:,} bytes, {wm['tensors']} tensors): ms, "
-                          f"median of {max(repeats, 5)} x 30 calls")
-    for column in ("send (arrays, checksum, encode)", "receive (decode, load)", "of it: decode with its checks",
-                   "checksum", "load"):
-        weights.add_column(column, justify="right")
-    weights.add_row(*(f"{wm[k]:.3f}" for k in ("send_ms", "receive_ms", "decode_ms", "checksum_ms", "load_ms")))
-    Console().print(table)
-    Console().print(split)
-    Console().print(weights)
+        typer.echo(report.json_lines([{"load": load.text(), **results}]))
+    else:
+        report.show(*bench.tables(results, cfg, load.text()))
 
 
 @bench_app.command("train")
@@ -276,43 +200,17 @@ def bench_train(
     json_out: Annotated[bool, typer.Option("--json", help="Print one JSON line per system instead of a table.")] = False,
 ) -> None:
     """Training frames/s and peak RSS: tscl up (sync/async, 1 and 2 workers), the local reference and torch-ac."""
-    import json
-    import os
-    import statistics
-
-    from lab.bench_train import BenchTrainConfig, default_systems, run as measure
+    from lab import bench_train as bench, report
 
     with _CliError():
-        cfg = BenchTrainConfig(subtask=subtask, frames=frames, repeats=repeats, envs=envs, threads=threads,
-                               torch_ac_procs=torch_ac_procs, systems=tuple(system or default_systems()))
-    load = os.getloadavg()
-    results = measure(cfg, on_result=lambda s, r, fps: typer.echo(f"{s} repeat {r + 1}: {fps:,.0f} frames/s", err=True))
-    reference = next((r.median_fps for r in results if r.system == "torch-ac"), None)
+        cfg = bench.BenchTrainConfig(subtask=subtask, frames=frames, repeats=repeats, envs=envs, threads=threads,
+                                     torch_ac_procs=torch_ac_procs, systems=tuple(system or bench.default_systems()))
+    load = report.Load()
+    results = bench.run(cfg, on_result=lambda s, r, fps: typer.echo(f"{s} repeat {r + 1}: {fps:,.0f} frames/s", err=True))
     if json_out:
-        for r in results:
-            typer.echo(json.dumps({"system": r.system, "fps": r.fps, "median_fps": r.median_fps, "wall_s": r.wall_s,
-                                   "success": r.success, "peak_rss_mib": r.peak_rss_mib}))
-        return
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(title=f"training on {subtask}, {frames:,} frames, median of {repeats} repeat(s), {threads} torch "
-                        f"thread(s) per process; load average {load[0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the end")
-    for column in ("system", "frames/s", "min..max", "vs torch-ac", "success", "wall s", "peak RSS sum (MiB)"):
-        table.add_column(column, justify="left" if column == "system" else "right")
-    memory = Table(title="peak RSS per process (MiB, VmHWM; median over repeats)")
-    for column in ("system", "process", "count", "peak RSS (MiB)"):
-        memory.add_column(column, justify="left" if column in ("system", "process") else "right")
-    for r in results:
-        peaks = r.median_peaks()
-        table.add_row(r.system, f"{r.median_fps:,.0f}", f"{min(r.fps):,.0f}..{max(r.fps):,.0f}",
-                      f"{r.median_fps / reference:.2f}" if reference else "-", f"{statistics.median(r.success):.0%}",
-                      f"{statistics.median(r.wall_s):.0f}", f"{sum(map(sum, peaks.values())):,.0f}")
-        for role, ms in peaks.items():
-            memory.add_row(r.system, role, str(len(ms)), " / ".join(f"{m:.0f}" for m in ms) if len(ms) <= 4
-                           else f"{min(ms):.0f}..{max(ms):.0f}")
-    Console().print(table)
-    Console().print(memory)
+        typer.echo(report.json_lines(bench.json_rows(results)))
+    else:
+        report.show(*bench.tables(results, cfg, load.text()))
 
 
 @bench_app.command("learn")
@@ -327,49 +225,27 @@ def bench_learn(
     out: Annotated[Optional[Path], typer.Option("--out", help="Also append every run as a JSON line to this file.")] = None,
 ) -> None:
     """Frames and seconds until held-out success passes each threshold: tscl up against torch-ac's A2C."""
-    import json
-    import os
-
-    from lab.bench_learn import BenchLearnConfig, reached_text, record, run as measure, summarise
+    from lab import bench_learn as bench, report
     from services import settings
 
     with _CliError():
         settings.check_config(config)
-        cfg = BenchLearnConfig(tasks=tuple(task or BenchLearnConfig.tasks), systems=tuple(system or BenchLearnConfig.systems),
-                               seeds=seeds, eval_every=eval_every, episodes=episodes, max_frames=max_frames,
-                               config=_str(config))
+        cfg = bench.BenchLearnConfig(tasks=tuple(task or bench.BenchLearnConfig.tasks),
+                                     systems=tuple(system or bench.BenchLearnConfig.systems), seeds=seeds,
+                                     eval_every=eval_every, episodes=episodes, max_frames=max_frames, config=_str(config))
         if out is not None:  # opened now: a path it cannot append to fails before the first run, not after it
             open(out, "a").close()
-    load = os.getloadavg()
+    load = report.Load()
 
     def log(r) -> None:
-        typer.echo(f"{r.system} {r.subtask} seed {r.seed}: {reached_text(r.reached)}; {r.fps:,.0f} frames/s, "
+        typer.echo(f"{r.system} {r.subtask} seed {r.seed}: {bench.reached_text(r.reached)}; {r.fps:,.0f} frames/s, "
                    f"{r.cpu_per_kframe:.2f} CPU-s per 1K frames", err=True)
         if out is not None:
             with open(out, "a") as f:
-                f.write(json.dumps(record(r)) + "\n")
+                f.write(report.json_lines([bench.record(r)]) + "\n")
 
-    rows = summarise([record(r) for r in measure(cfg, log)])
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(title=f"time to skill: held-out success (sampled, {episodes} episodes every {eval_every:,} frames), "
-                        f"median of {seeds} seed(s); load average {load[0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the end")
-    for column in ("subtask", "success", "system", "reached", "frames", "seconds", "torch-ac / this, frames",
-                   "torch-ac / this, seconds", "frames/s", "CPU-s / 1K frames"):
-        table.add_column(column, justify="left" if column in ("subtask", "system") else "right")
-    peer = {(r["subtask"], r["threshold"]): r for r in rows if r["system"] == "torch-ac"}
-
-    def ratio(r, key):
-        p = peer.get((r["subtask"], r["threshold"]))
-        return f"{p[key] / r[key]:.2f}" if p and p[key] and r[key] and r["system"] != "torch-ac" else "-"
-
-    for r in rows:
-        table.add_row(r["subtask"], f"{r['threshold']:.0%}", r["system"], f"{r['reached']}/{r['seeds']}",
-                      f"{r['frames']:,.0f}" if r["frames"] is not None else "not reached",
-                      f"{r['seconds']:.0f}" if r["seconds"] is not None else "-", ratio(r, "frames"), ratio(r, "seconds"),
-                      f"{r['fps']:,.0f}", f"{r['cpu_per_kframe']:.2f}")
-    Console().print(table)
+    rows = bench.summarise([bench.record(r) for r in bench.run(cfg, log)])
+    report.show(bench.tables(rows, cfg, load.text()))
 
 
 # ---------------------------------------------------------------------------------------

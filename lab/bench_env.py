@@ -59,3 +59,15 @@ def bench_env(subtasks: tuple[str, ...] = ("M3S1", "M3S2", "M3S3"), *, steps: in
         for name, env in envs.items():
             rates[name].append(env_steps_per_second(env, steps, seed + run))
     return [EnvRate(name, tuple(r)) for name, r in rates.items()]
+
+
+def tables(results: list[EnvRate], *, steps: int, runs: int):
+    """The figures as a table, each env's rate against MultiRoom's."""
+    from lab import report
+
+    reference = next(r for r in results if r.name == MULTIROOM_ID).median
+    t = report.table(f"env steps/s: median of {runs} runs of {steps} random steps, resets included;\n"
+                     f"ratio = steps/s / {MULTIROOM_ID}'s", ("env", "steps/s (median)", "min..max", "ratio"))
+    for r in results:
+        t.add_row(r.name, f"{r.median:,.0f}", f"{min(r.rates):,.0f}..{max(r.rates):,.0f}", f"{r.median / reference:.2f}")
+    return t

@@ -325,3 +325,25 @@ def _median(values: list) -> float | None:
 def record(r: Run) -> dict:
     """A run as plain values (a JSON line of --out and of a sweep's runs.jsonl)."""
     return {**asdict(r), "fps": r.fps, "cpu_per_kframe": r.cpu_per_kframe}
+
+
+def tables(rows: list[dict], cfg: BenchLearnConfig, load: str):
+    """Frames and seconds to each threshold per system, and torch-ac's against this project's."""
+    from lab import report
+
+    t = report.table(f"time to skill: held-out success (sampled, {cfg.episodes} episodes every {cfg.eval_every:,} frames), "
+                     f"median of {cfg.seeds} seed(s); {load}",
+                     ("subtask", "success", "system", "reached", "frames", "seconds", "torch-ac / this, frames",
+                      "torch-ac / this, seconds", "frames/s", "CPU-s / 1K frames"), left=("subtask", "system"))
+    peer = {(r["subtask"], r["threshold"]): r for r in rows if r["system"] == "torch-ac"}
+
+    def ratio(r, key):
+        p = peer.get((r["subtask"], r["threshold"]))
+        return f"{p[key] / r[key]:.2f}" if p and p[key] and r[key] and r["system"] != "torch-ac" else "-"
+
+    for r in rows:
+        t.add_row(r["subtask"], f"{r['threshold']:.0%}", r["system"], f"{r['reached']}/{r['seeds']}",
+                  f"{r['frames']:,.0f}" if r["frames"] is not None else "not reached",
+                  f"{r['seconds']:.0f}" if r["seconds"] is not None else "-", ratio(r, "frames"), ratio(r, "seconds"),
+                  f"{r['fps']:,.0f}", f"{r['cpu_per_kframe']:.2f}")
+    return t

@@ -132,3 +132,14 @@ def run(cfg: BenchLearnerConfig) -> dict[str, dict[str, float]]:
         for mode in cfg.modes:
             results[mode].append(measure(cfg, recorded, mode))
     return {m: {k: statistics.median(r[k] for r in rs) for k in rs[0]} for m, rs in results.items()}
+
+
+def tables(results: dict[str, dict[str, float]], cfg: BenchLearnerConfig, load: str):
+    from lab import report
+
+    t = report.table(f"learner fed recorded {cfg.subtask} rollouts ({cfg.envs} envs x {cfg.frames_per_env} steps), "
+                     f"{cfg.frames:,} frames, median of {cfg.repeats}; {load}", ("mode", "frames/s", "updates/s", "seconds"),
+                     left=())
+    for mode, r in results.items():
+        t.add_row(mode, f"{r['fps']:,.0f}", f"{r['updates_per_s']:,.1f}", f"{r['seconds']:.1f}")
+    return t

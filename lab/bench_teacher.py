@@ -176,3 +176,19 @@ def run(cfg: BenchTeacherConfig) -> list[dict]:
             log.info("measuring the %s teacher", c)
             results.append(_measure(c, cfg, session, endpoint, tracker, run_name))
     return results
+
+
+def tables(results: list[dict], cfg: BenchTeacherConfig):
+    from lab import report
+
+    t = report.table(f"teacher over zenoh: {cfg.repeats} repeats of {cfg.episodes} episodes (at most {cfg.window} awaiting "
+                     f"a decision) and of {cfg.delay_episodes} sent one at a time",
+                     ("curriculum", "decisions/s (median, min-max)", "delay p50 / p99 (ms)",
+                      f"delay at window {cfg.window} p50 / p99 (ms)", "teacher CPU per decision, one at a time (ms)"))
+    for r in results:
+        t.add_row(r["curriculum"],
+                  f"{r['decisions_per_s']:,.0f} ({r['decisions_per_s_min']:,.0f}-{r['decisions_per_s_max']:,.0f})",
+                  f"{r['delay_ms_p50']:.2f} / {r['delay_ms_p99']:.2f}",
+                  f"{r['loaded_delay_ms_p50']:.2f} / {r['loaded_delay_ms_p99']:.2f}",
+                  f"{r['cpu_ms_per_decision']:.2f}")
+    return t

@@ -338,3 +338,29 @@ def run(cfg: BenchTrainConfig, on_result=None) -> list[Result]:
             if on_result is not None:
                 on_result(s, repeat, fps)
     return list(results.values())
+
+
+def json_rows(results: list) -> list[dict]:
+    return [{"system": r.system, "fps": r.fps, "median_fps": r.median_fps, "wall_s": r.wall_s, "success": r.success,
+             "peak_rss_mib": r.peak_rss_mib} for r in results]
+
+
+def tables(results: list, cfg: BenchTrainConfig, load: str) -> list:
+    """Frames/s of each system against torch-ac's, and peak memory per process."""
+    from lab import report
+
+    reference = next((r.median_fps for r in results if r.system == "torch-ac"), None)
+    speed = report.table(f"training on {cfg.subtask}, {cfg.frames:,} frames, median of {cfg.repeats} repeat(s), "
+                         f"{cfg.threads} torch thread(s) per process; {load}",
+                         ("system", "frames/s", "min..max", "vs torch-ac", "success", "wall s", "peak RSS sum (MiB)"))
+    memory = report.table("peak RSS per process (MiB, VmHWM; median over repeats)",
+                          ("system", "process", "count", "peak RSS (MiB)"), left=("system", "process"))
+    for r in results:
+        peaks = r.median_peaks()
+        speed.add_row(r.system, f"{r.median_fps:,.0f}", f"{min(r.fps):,.0f}..{max(r.fps):,.0f}",
+                      f"{r.median_fps / reference:.2f}" if reference else "-", f"{statistics.median(r.success):.0%}",
+                      f"{statistics.median(r.wall_s):.0f}", f"{sum(map(sum, peaks.values())):,.0f}")
+        for role, ms in peaks.items():
+            memory.add_row(r.system, role, str(len(ms)), " / ".join(f"{m:.0f}" for m in ms) if len(ms) <= 4
+                           else f"{min(ms):.0f}..{max(ms):.0f}")
+    return [speed, memory]

@@ -195,3 +195,35 @@ def run(cfg: BenchWorkerConfig) -> dict[str, dict[str, float]]:
     out = {name: {k: statistics.median(r[k] for r in rs) for k in rs[0]} for name, rs in rows.items()}
     return {**out, "weights": measure_weights(params, max(cfg.repeats, 5))}
 
+
+
+def tables(results: dict, cfg: BenchWorkerConfig, load: str) -> list:
+    """The worker against its in-process peer, the worker's CPU split, and one weights message's cost."""
+    from lab import report
+
+    p = results["peer"]
+    # (row name, short label in the CPU split, result)
+    workers = [("worker over zenoh (sync rounds)", "", results["worker"])]
+    if cfg.tcp:
+        workers.append(("worker, shared memory off", ", TCP", results["worker_tcp"]))
+    versus = report.table(f"a worker in sync rounds over zenoh vs the same collection in one process: {cfg.subtask}, "
+                          f"{cfg.envs} envs x {cfg.frames_per_env} steps, {cfg.frames:,} frames, median of {cfg.repeats}; "
+                          f"{load}", ("system", "frames/s", "CPU-s / 1K frames", "CPU vs peer"))
+    for name, _, w in workers:
+        versus.add_row(name, f"{w['fps']:,.0f}", f"{w['cpu_s_per_kframe']:.3f}",
+                       f"{w['cpu_s_per_kframe'] / p['cpu_s_per_kframe']:.2f}x")
+    versus.add_row("in-process peer (no messages)", f"{p['fps']:,.0f}", f"{p['cpu_s_per_kframe']:.3f}", "1.00x")
+    parts = ("collect", "receive", "send", "zenoh_threads", "rest", "transport")
+    split = report.table(f"the worker's CPU: share, and ms per rollout of {cfg.envs * cfg.frames_per_env} frames",
+                         ("", *(k.replace("_", " ") for k in parts)))
+    for _, what, w in workers:
+        per_rollout = w["cpu_s_per_kframe"] * cfg.envs * cfg.frames_per_env  # CPU-s per 1K frames -> ms per rollout
+        split.add_row(f"share{what}", *(f"{100 * w[f'{k}_share']:.1f}%" for k in parts))
+        split.add_row(f"ms{what}", *(f"{w[f'{k}_share'] * per_rollout:.2f}" for k in parts))
+    wm = results["weights"]
+    weights = report.table(f"one weights message in one process ({wm['bytes']:,} bytes, {wm['tensors']} tensors): ms, "
+                           f"median of {max(cfg.repeats, 5)} x 30 calls",
+                           ("send (arrays, checksum, encode)", "receive (decode, load)", "of it: decode with its checks",
+                            "checksum", "load"), left=())
+    weights.add_row(*(f"{wm[k]:.3f}" for k in ("send_ms", "receive_ms", "decode_ms", "checksum_ms", "load_ms")))
+    return [versus, split, weights]
