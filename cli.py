@@ -35,8 +35,8 @@ GridOpt = Annotated[Optional[Path], typer.Option("--grid", help="Subtask grid TO
 
 def _household(subtask: str, grid_file: Optional[Path], **kwargs):
     """The env for `subtask`; a bad id or grid file raises ValueError naming what is allowed."""
-    from common.household import HouseholdEnv
-    from common.subtasks import grid_or_default
+    from common.env.household import HouseholdEnv
+    from common.env.subtasks import grid_or_default
 
     return HouseholdEnv(subtask=subtask, grid=grid_or_default(grid_file), **kwargs)
 
@@ -55,7 +55,7 @@ def env_demo(
         if steps < 0:
             raise ValueError(f"--steps must be >= 0, got {steps}")
         env = _household(subtask, grid)
-    from common.household import ASCII_LEGEND, Actions
+    from common.env.household import ASCII_LEGEND, Actions
 
     _, info = env.reset(seed=seed)
     typer.echo(f"subtask {info['subtask']}  seed {seed}  max_steps {info['max_steps']}")
@@ -117,7 +117,8 @@ def bench_env(
     with _CliError():
         if steps < 100 or runs < 1:
             raise ValueError(f"--steps must be >= 100 and --runs >= 1, got {steps} and {runs}")
-    from lab import bench_env as bench, report
+    from lab import bench_env as bench
+    from lab import report
 
     report.show(bench.tables(bench.bench_env(steps=steps, runs=runs, seed=seed), steps=steps, runs=runs))
 
@@ -132,7 +133,8 @@ def bench_teacher(
     json_out: Annotated[bool, typer.Option("--json", help="Print one JSON line per curriculum instead of a table.")] = False,
 ) -> None:
     """Teacher decisions/s and episode-to-decision delay over zenoh (a router here, the teacher as a process)."""
-    from lab import bench_teacher as bench, report
+    from lab import bench_teacher as bench
+    from lab import report
 
     with _CliError():
         cfg = bench.BenchTeacherConfig(curricula=tuple(curriculum or ("online", "sampling")), episodes=episodes,
@@ -154,7 +156,8 @@ def bench_learner(
     mode: Annotated[Optional[list[str]], typer.Option("--mode", help="sync, pipelined or async (repeatable; default all).")] = None,
 ) -> None:
     """The learner's maximum consumption rate, fed pre-recorded trajectories over zenoh (no workers)."""
-    from lab import bench_learner as bench, report
+    from lab import bench_learner as bench
+    from lab import report
 
     with _CliError():
         cfg = bench.BenchLearnerConfig(subtask=subtask, frames=frames, repeats=repeats, envs=envs,
@@ -175,7 +178,8 @@ def bench_worker(
     json_out: Annotated[bool, typer.Option("--json", help="Print the figures as one JSON line instead of tables.")] = False,
 ) -> None:
     """A worker's CPU per frame and its split (collection, messages, zenoh), vs the same collection in one process."""
-    from lab import bench_worker as bench, report
+    from lab import bench_worker as bench
+    from lab import report
 
     with _CliError():
         cfg = bench.BenchWorkerConfig(subtask=subtask, envs=envs, frames_per_env=frames_per_env, frames=frames,
@@ -200,7 +204,8 @@ def bench_train(
     json_out: Annotated[bool, typer.Option("--json", help="Print one JSON line per system instead of a table.")] = False,
 ) -> None:
     """Training frames/s and peak RSS: tscl up (sync/async, 1 and 2 workers), the local reference and torch-ac."""
-    from lab import bench_train as bench, report
+    from lab import bench_train as bench
+    from lab import report
 
     with _CliError():
         cfg = bench.BenchTrainConfig(subtask=subtask, frames=frames, repeats=repeats, envs=envs, threads=threads,
@@ -225,7 +230,8 @@ def bench_learn(
     out: Annotated[Optional[Path], typer.Option("--out", help="Also append every run as a JSON line to this file.")] = None,
 ) -> None:
     """Frames and seconds until held-out success passes each threshold: tscl up against torch-ac's A2C."""
-    from lab import bench_learn as bench, report
+    from lab import bench_learn as bench
+    from lab import report
     from services import settings
 
     with _CliError():
@@ -339,16 +345,16 @@ def up(
             learner=dict(device=device), worker={},
         )
         settings.check_curriculum_options(cur, cfgs["teacher"].curriculum.name if with_teacher else None)
-        from common.config import load_toml
-        from common.subtasks import DEFAULT_GRID
+        from common.env.subtasks import DEFAULT_GRID
+        from common.runtime.config import load_toml
 
         up_service.check_tables(load_toml(config))
         DEFAULT_GRID.get(cfgs["up"].subtask)
         if cfgs["up"].resume:
-            from common.training import check_resume
+            from common.agent.training import check_resume
 
             check_resume(cfgs["up"].folder, cfgs["learner"].model)
-    from common.lifecycle import setup_process
+    from common.runtime.lifecycle import setup_process
 
     stop = setup_process("up", threads=1, stop_within=60.0)  # its children's stops, then a kill, come first
     with _CliError():
@@ -362,12 +368,12 @@ def router(
     zenoh_config: ZenohConfigOpt = None,
 ):
     """Run a standalone zenoh router that learner, teacher and workers --connect to."""
-    from common.transport import ZenohOptions
+    from common.wire.transport import ZenohOptions
 
     with _CliError():
         default = () if zenoh_config else ("tcp/0.0.0.0:7447",)
         opts = ZenohOptions(mode="router", listen=tuple(listen) if listen else default, config_file=_str(zenoh_config))
-    from common.lifecycle import setup_process
+    from common.runtime.lifecycle import setup_process
     from services import router as router_service
 
     stop = setup_process("router", threads=1)
@@ -459,13 +465,13 @@ def monitor(
     json_lines: Annotated[bool, typer.Option("--json", help="Print one decision per line as JSON, for piping.")] = False,
 ):
     """Watch a run live: per-subtask Q, probability, episodes and success, and the latest decisions."""
-    from common.topics import check_name
-    from common.transport import ZenohOptions
+    from common.wire.topics import check_name
+    from common.wire.transport import ZenohOptions
 
     with _CliError():
         check_name(run, "run")
         opts = ZenohOptions(mode="client", connect=tuple(connect or ()), config_file=_str(zenoh_config))
-    from common.lifecycle import setup_process
+    from common.runtime.lifecycle import setup_process
     from services import monitor as monitor_service
 
     stop = setup_process("monitor", threads=1, level=30)
@@ -493,7 +499,7 @@ def evaluate(
     import time
 
     with _CliError():
-        from common.subtasks import DEFAULT_GRID
+        from common.env.subtasks import DEFAULT_GRID
 
         subtasks = list(DEFAULT_GRID.ids) if subtask == ["all"] else (subtask or [DEFAULT_GRID.target])
         for s in subtasks:
@@ -506,14 +512,14 @@ def evaluate(
         if out is not None and out.is_dir():  # found now, not after every episode has run
             raise ValueError(f"--out {str(out)!r} is a folder; give the path of a JSON file")
         model_cfg = _configs(config, zenoh={}, worker={})["worker"].model
-        from common.model import resolve_device
+        from common.rl.model import resolve_device
 
         resolve_device(device, "--device")
     import torch
 
-    from common.evaluation import evaluate as run_eval
-    from common.policy import Policy
-    from common.training import load_model
+    from common.agent.policy import Policy
+    from common.agent.training import load_model
+    from common.rl.evaluation import evaluate as run_eval
 
     torch.set_num_threads(1)
     with _CliError():
@@ -528,7 +534,7 @@ def evaluate(
     report = {"checkpoint": str(checkpoint), "version": version, "frames": frames, "results": results,
               "cpu_s": round(time.process_time() - cpu, 2)}
     if out is not None:
-        from common.checkpoint import save_json
+        from common.runtime.checkpoint import save_json
 
         save_json(out, report)
     if json_out:

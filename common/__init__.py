@@ -7,4 +7,4 @@ from gymnasium.envs.registration import register, registry
 ENV_ID = "tscl/Household-v0"
 
 if ENV_ID not in registry:
-    register(id=ENV_ID, entry_point="common.household:HouseholdEnv")
+    register(id=ENV_ID, entry_point="common.env.household:HouseholdEnv")

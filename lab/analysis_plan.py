@@ -23,7 +23,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from common import run_folder
+from common.runtime import run_folder
 
 PLAN_NAME = run_folder.ANALYSIS_PLAN
 LEDGER_NAME = run_folder.PLAN_LEDGER

@@ -9,7 +9,7 @@ until held-out success passes every threshold or `max_frames` is reached:
 
 A second process, under SCHED_IDLE so that training keeps the CPU, evaluates every snapshot as
 it appears, on `episodes` held-out episodes with the sampled policy: the evaluator's seeds and
-code (`common.evaluation.evaluate`, seeds from the start of the evaluation range, one fixed
+code (`common.rl.evaluation.evaluate`, seeds from the start of the evaluation range, one fixed
 action-sampling seed). The seconds to a threshold are those from the start of the training
 process (imports, zenoh and spawning included) to the snapshot that first passed it, so the
 evaluator's lag never counts. CPU seconds are the training process tree's (`os.wait4`: the
@@ -29,9 +29,9 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from common import run_folder
-from common.runlog import whole_lines
-from common.transport import free_endpoint
+from common.runtime import run_folder
+from common.runtime.runlog import whole_lines
+from common.wire.transport import free_endpoint
 
 SYSTEMS = ("up", "torch-ac")
 DEFAULT_TASKS = ("M1S1:0.5,0.8", "M2S1:0.5")
@@ -41,7 +41,7 @@ DONE_NAME = "training-done"
 
 def parse_task(text: str) -> tuple[str, tuple[float, ...]]:
     """'M1S1:0.5,0.8' -> ('M1S1', (0.5, 0.8)); ValueError naming what is wrong."""
-    from common.subtasks import DEFAULT_GRID
+    from common.env.subtasks import DEFAULT_GRID
 
     subtask, _, rest = text.partition(":")
     DEFAULT_GRID.get(subtask)  # a bad id fails here, naming the allowed ones
@@ -128,17 +128,17 @@ def _snapshot_evaluator() -> None:
     exits when the training is done (a marker file) and nothing is left, or its parent is gone.
     """
     folder, subtask, episodes, config = Path(sys.argv[1]), sys.argv[2], int(sys.argv[3]), sys.argv[4]
-    from common.lifecycle import lower_priority
+    from common.runtime.lifecycle import lower_priority
 
     lower_priority(0)
     import torch
 
     torch.set_num_threads(1)
-    from common.checkpoint import load_torch
-    from common.config import build, load_toml, section
-    from common.evaluation import evaluate
-    from common.model import ModelConfig
-    from common.policy import Policy
+    from common.agent.policy import Policy
+    from common.rl.evaluation import evaluate
+    from common.rl.model import ModelConfig
+    from common.runtime.checkpoint import load_torch
+    from common.runtime.config import build, load_toml, section
 
     model_cfg = build(ModelConfig, section(load_toml(config or None), "model"), "model")
 
@@ -169,7 +169,7 @@ def _torch_ac_child() -> None:
     torch.set_num_threads(1)  # inherited by the forked env processes
     torch.set_num_interop_threads(1)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))  # a normal exit also ends the env processes
-    from common.training import save_snapshot
+    from common.agent.training import save_snapshot
     from lab.bench_train import train_torch_ac
 
     last = [0]
@@ -185,7 +185,7 @@ def _torch_ac_child() -> None:
 
 def _up_config(cfg: BenchLearnConfig, folder: Path) -> Path:
     """The user's config with the learner keeping snapshots every eval_every frames."""
-    from common.config import dump_toml, load_toml
+    from common.runtime.config import dump_toml, load_toml
 
     data = load_toml(cfg.config)
     data["learner"] = {**data.get("learner", {}), "snapshot_every": cfg.eval_every}
@@ -197,7 +197,7 @@ def _up_config(cfg: BenchLearnConfig, folder: Path) -> Path:
 def measure(cfg: BenchLearnConfig, system: str, task: str, seed: int, log=None, work_dir: Path | None = None) -> Run:
     """Train `system` on `task` with `seed` until every threshold is passed (or max_frames), in a
     temporary folder (under `work_dir`, default the system's)."""
-    from common.lifecycle import STOP_WITH_PARENT_ENV
+    from common.runtime.lifecycle import STOP_WITH_PARENT_ENV
 
     subtask, thresholds = parse_task(task)
     run = Run(system, subtask, seed, thresholds)

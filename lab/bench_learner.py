@@ -19,8 +19,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from common import messages, run_folder, topics
-from common.transport import ZenohOptions, free_endpoint, open_session, reliable_publisher
+from common.runtime import run_folder
+from common.wire import messages, topics
+from common.wire.transport import ZenohOptions, free_endpoint, open_session, reliable_publisher
 from services.learner import MODES
 
 
@@ -45,7 +46,7 @@ class BenchLearnerConfig:
     """Replays in flight ahead of the learner's version."""
 
     def __post_init__(self) -> None:
-        from common.subtasks import DEFAULT_GRID
+        from common.env.subtasks import DEFAULT_GRID
 
         DEFAULT_GRID.get(self.subtask)
         for name in ("envs", "frames_per_env", "rollouts", "frames", "repeats", "window"):
@@ -59,9 +60,9 @@ class BenchLearnerConfig:
 def record(cfg: BenchLearnerConfig) -> list[messages.Trajectory]:
     import torch
 
-    from common.model import ModelConfig
-    from common.policy import Policy
-    from common.rollout import EnvSlots, collect
+    from common.agent.policy import Policy
+    from common.rl.model import ModelConfig
+    from common.rl.rollout import EnvSlots, collect
 
     torch.set_num_threads(1)
     policy = Policy(ModelConfig())

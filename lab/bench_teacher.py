@@ -28,9 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common import messages, topics
-from common.curricula import CurriculumConfig
-from common.transport import ZenohOptions, free_endpoint, open_session
+from common.curricula.curricula import CurriculumConfig
+from common.wire import messages, topics
+from common.wire.transport import ZenohOptions, free_endpoint, open_session
 
 log = logging.getLogger("tscl.bench")
 
@@ -109,7 +109,7 @@ def _send(pub, tracker: _Tracker, worker: str, n: int, window: int, timeout: flo
 
 
 def _measure(curriculum: str, cfg: BenchTeacherConfig, session, endpoint: str, tracker: _Tracker, run: str) -> dict:
-    from common.subtasks import DEFAULT_GRID
+    from common.env.subtasks import DEFAULT_GRID
     from services import teacher as teacher_service
 
     ids = DEFAULT_GRID.ids

@@ -1,7 +1,7 @@
 """`tscl bench train`: training frames/s and peak memory of the distributed system vs torch-ac.
 
-Every system trains the same model (`common.model.ACModel`, default `ModelConfig`) on the same
-subtask for the same frames, ours with the defaults of `common.a2c.A2CConfig`:
+Every system trains the same model (`common.rl.model.ACModel`, default `ModelConfig`) on the same
+subtask for the same frames, ours with the defaults of `common.rl.a2c.A2CConfig`:
 - `up sync|pipelined|async xN`: the distributed system, exactly `tscl up --no-progress` (embedded router,
   learner, N workers of `envs` environments, or M with `up-sync-2xM`) on a free loopback port;
 - `local`: the single-process reference `lab.local.train_local` (`envs` environments);
@@ -34,8 +34,8 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from common import run_folder
-from common.transport import free_endpoint
+from common.runtime import run_folder
+from common.wire.transport import free_endpoint
 
 SYSTEMS = ("up-sync-1", "up-sync-2", "up-async-1", "up-async-2", "up-sync-2x32", "up-async-2x32", "local", "torch-ac")
 
@@ -62,7 +62,7 @@ class BenchTrainConfig:
     """Longest run of one measurement before the benchmark fails."""
 
     def __post_init__(self) -> None:
-        from common.subtasks import DEFAULT_GRID
+        from common.env.subtasks import DEFAULT_GRID
 
         DEFAULT_GRID.get(self.subtask)  # a bad id fails here, naming the allowed ones
         for name, lo in (("frames", 1), ("repeats", 1), ("envs", 1), ("torch_ac_procs", 1), ("threads", 1)):
@@ -269,9 +269,9 @@ def train_torch_ac(*, subtask: str, frames: int, procs: int = 16, seed: int = 0,
     import torch
     import torch_ac  # sets the "fork" start method at import: only ever imported in this process
 
-    from common import tokenizer
-    from common.household import HouseholdEnv
-    from common.model import ACModel, ModelConfig
+    from common.env import tokenizer
+    from common.env.household import HouseholdEnv
+    from common.rl.model import ACModel, ModelConfig
 
     class Adapter(torch.nn.Module):
         """torch-ac's acmodel interface over ACModel: forward(obs[, memory]) -> dist, value[, memory]."""

@@ -32,9 +32,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from common import messages, topics
-from common.cpu_split import cpu_shares
-from common.transport import ZenohOptions, free_endpoint, open_session, reliable_publisher
+from common.runtime.cpu_split import cpu_shares
+from common.wire import messages, topics
+from common.wire.transport import ZenohOptions, free_endpoint, open_session, reliable_publisher
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -53,7 +53,7 @@ class BenchWorkerConfig:
     """Also measure the worker with zenoh's shared memory off (every payload through TCP)."""
 
     def __post_init__(self) -> None:
-        from common.subtasks import DEFAULT_GRID
+        from common.env.subtasks import DEFAULT_GRID
 
         DEFAULT_GRID.get(self.subtask)
         for name in ("envs", "frames_per_env", "frames", "repeats"):
@@ -64,7 +64,7 @@ class BenchWorkerConfig:
 def initial_params() -> dict:
     import torch
 
-    from common.model import ACModel, ModelConfig, parameters_to_arrays
+    from common.rl.model import ACModel, ModelConfig, parameters_to_arrays
 
     torch.manual_seed(0)
     return parameters_to_arrays(ACModel(ModelConfig()))
@@ -135,9 +135,9 @@ def measure_peer(cfg: BenchWorkerConfig, params: dict) -> dict[str, float]:
     """The same collection in this process, no messages: weights from a state_dict before each rollout."""
     import torch
 
-    from common.model import ModelConfig
-    from common.policy import Policy
-    from common.rollout import EnvSlots, collect
+    from common.agent.policy import Policy
+    from common.rl.model import ModelConfig
+    from common.rl.rollout import EnvSlots, collect
 
     torch.set_num_threads(1)
     policy = Policy(ModelConfig())
@@ -158,8 +158,8 @@ def measure_weights(params: dict, repeats: int, calls: int = 30) -> dict[str, fl
     the checksum's part of it, and the load into a policy)."""
     import torch
 
-    from common.model import ACModel, ModelConfig, parameters_to_arrays
-    from common.policy import Policy
+    from common.agent.policy import Policy
+    from common.rl.model import ACModel, ModelConfig, parameters_to_arrays
 
     torch.set_num_threads(1)
     model, policy = ACModel(ModelConfig()), Policy(ModelConfig())

@@ -41,8 +41,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
-from common import run_folder
-from common.runlog import whole_lines
+from common.runtime import run_folder
+from common.runtime.runlog import whole_lines
 from lab import analysis_plan
 from lab.suites import SUITES, RunSpec, conditions, plan
 
@@ -96,7 +96,7 @@ class ExperimentConfig:
             raise FileNotFoundError(f"--config: no such file {self.config}")
         if Path(self.out).exists() and not Path(self.out).is_dir():
             raise ValueError(f"--out {self.out} is a file; give a folder")
-        from common.config import build
+        from common.runtime.config import build
         from services.up import UpConfig
 
         # Checked as every run's tscl up will check them, before the first run starts.
@@ -154,7 +154,7 @@ def final_args(run_dir: Path, cfg: ExperimentConfig) -> list[str]:
 def run_tables(spec: RunSpec, cfg: ExperimentConfig, run_dir: Path, port: int) -> dict[str, dict]:
     """The config of one run's `tscl up`: the command's --config tables, with the run's [up] and
     [curriculum] settings over them (the curriculum's seed is [up] seed's)."""
-    from common.config import load_toml
+    from common.runtime.config import load_toml
 
     tables = load_toml(cfg.config)
     up = {**tables.get("up", {}), "run": spec.id, "run_dir": str(run_dir), "listen": f"tcp/127.0.0.1:{port}",
@@ -166,8 +166,8 @@ def run_tables(spec: RunSpec, cfg: ExperimentConfig, run_dir: Path, port: int) -
 
 def up_args(spec: RunSpec, cfg: ExperimentConfig, run_dir: Path, port: int, resume: bool) -> list[str]:
     """The `tscl up` command line of one run, its settings written to the run's up.toml."""
-    from common.checkpoint import write_atomic
-    from common.config import dump_toml
+    from common.runtime.checkpoint import write_atomic
+    from common.runtime.config import dump_toml
 
     path = run_dir / run_folder.RUN_CONFIG
     write_atomic(path, dump_toml(run_tables(spec, cfg, run_dir, port)).encode())
@@ -369,7 +369,7 @@ def training_ahead(active: dict, todo: list, pace: Pace) -> bool:
 
 def _start(args: list[str], log_path: Path) -> subprocess.Popen:
     """A `tscl` command as a child that stops if this process is killed (it would train on, holding its run folder)."""
-    from common.lifecycle import STOP_WITH_PARENT_ENV
+    from common.runtime.lifecycle import STOP_WITH_PARENT_ENV
 
     with open(log_path, "a") as out:
         return subprocess.Popen([sys.executable, "-m", "cli", *args], stdout=out, stderr=subprocess.STDOUT,
@@ -405,9 +405,9 @@ def ensure_analysis_plan(cfg: ExperimentConfig, specs: list[RunSpec]) -> None:
 def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) -> int:
     """Run (or resume) every run of the suite, `jobs` at a time, and evaluate each final checkpoint;
     0 when all are done, 1 otherwise (stopped, failed runs, or runs left out of the time box)."""
-    from common.checkpoint import remove_stale_temps
-    from common.folder_lock import held_by_another
-    from common.lifecycle import lower_priority, restore_priority
+    from common.runtime.checkpoint import remove_stale_temps
+    from common.runtime.folder_lock import held_by_another
+    from common.runtime.lifecycle import lower_priority, restore_priority
 
     specs = plan(cfg.suite, scale=cfg.scale, seeds=cfg.seeds, first_seed=cfg.first_seed, only=cfg.only)
     records = write_manifest(cfg, specs)
@@ -550,7 +550,7 @@ def main(cfgs: list[ExperimentConfig], pace: Pace | None = None) -> int:
     there); a stop (SIGTERM, Ctrl-C) ends the whole command, and the same command resumes it.
     So does the end of the time box (`pace`, over the whole command).
     """
-    from common.lifecycle import setup_process
+    from common.runtime.lifecycle import setup_process
 
     pace = pace or Pace(None)
     stop = setup_process("experiment", threads=1, stop_within=None)  # waits for its runs' own stops

@@ -8,16 +8,16 @@ from __future__ import annotations
 
 import time
 
-from common.a2c import A2CConfig
-from common.model import ModelConfig
+from common.rl.a2c import A2CConfig
+from common.rl.model import ModelConfig
 
 
 def train_local(*, subtask: str, frames: int, envs: int = 16, frames_per_env: int = 5, seed: int = 0,
                 model_cfg: ModelConfig | None = None, a2c_cfg: A2CConfig | None = None, log_every: float = 0.0):
     """Train for `frames` frames; returns (trainer, stats) with frames/s and the last episodes' success."""
-    from common.policy import Policy
-    from common.rollout import EnvSlots, collect
-    from common.training import Trainer
+    from common.agent.policy import Policy
+    from common.agent.training import Trainer
+    from common.rl.rollout import EnvSlots, collect
 
     model_cfg = model_cfg or ModelConfig()
     trainer = Trainer(model_cfg, a2c_cfg or A2CConfig(), seed=seed)

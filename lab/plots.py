@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from common import run_folder
-from common.runlog import whole_lines
+from common.runtime import run_folder
+from common.runtime.runlog import whole_lines
 from lab import analysis_plan, stats
 from lab.findings import findings_markdown, judge, side_name
 
@@ -73,7 +73,7 @@ def decision_counts(run_dir: Path, budget: int) -> np.ndarray:
     written to teacher_shares.csv on the way; else from teacher_shares.csv (a clone, where the
     logs are not committed); zeros if neither exists.
     """
-    from common.checkpoint import write_atomic
+    from common.runtime.checkpoint import write_atomic
 
     run_dir = Path(run_dir)
     counts = np.zeros((len(SUBTASK_ORDER), SHARE_BINS), np.int64)

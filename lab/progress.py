@@ -20,7 +20,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from common import run_folder
+from common.runtime import run_folder
 from lab import experiment as ex
 from lab import suites as suites_lab
 

@@ -73,8 +73,8 @@ class RunSpec:
         """(segments, handover): the manual schedule as (start, end, subtask) frames and the frame
         from which only the target is trained; segments None for teachers (they choose as they
         go: see teacher_decisions.jsonl), handover None for the baseline."""
-        from common.curricula import CurriculumConfig, make_curriculum_from_grid
-        from common.subtasks import DEFAULT_GRID
+        from common.curricula.curricula import CurriculumConfig, make_curriculum_from_grid
+        from common.env.subtasks import DEFAULT_GRID
 
         cur = self.curriculum()
         if cur["name"] == "target":

@@ -61,7 +61,7 @@ def measure_sha(bench: BenchLearnConfig, task: str) -> str:
 def load_sweep(path: str | Path) -> tuple[BenchLearnConfig, list[Setting], dict]:
     """(measurement, settings in file order, the changes of each setting from the base) from a sweep
     file; ValueError naming what is wrong, a setting that `tscl up` would refuse included."""
-    from common.config import build
+    from common.runtime.config import build
 
     try:
         data = tomllib.loads(Path(path).read_text())
@@ -104,7 +104,7 @@ def _check_setting(s: Setting) -> None:
     the run gets them (`configs/<setting>.toml`), so the round trip is checked too."""
     import tempfile
 
-    from common.config import dump_toml
+    from common.runtime.config import dump_toml
     from services.settings import check_config
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -118,7 +118,7 @@ def _check_setting(s: Setting) -> None:
 
 def done_runs(out: Path) -> list[dict]:
     """The runs recorded in out/runs.jsonl (a line torn by a kill is not one)."""
-    from common.runlog import whole_lines
+    from common.runtime.runlog import whole_lines
 
     path = out / RUNS_NAME
     if not path.exists():
@@ -163,9 +163,9 @@ def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds:
     sweep command at a time holds `out` (FolderInUse for a second)."""
     import shutil
 
-    from common.config import dump_toml
-    from common.folder_lock import hold_folder
-    from common.runlog import cut_torn_tail
+    from common.runtime.config import dump_toml
+    from common.runtime.folder_lock import hold_folder
+    from common.runtime.runlog import cut_torn_tail
 
     if within is not None and not within > 0:
         raise ValueError(f"--within must be > 0 hours, got {within}")
@@ -245,7 +245,7 @@ def write_results(out: Path, bench: BenchLearnConfig, settings: list[Setting]) -
     """table.md, sweep.png (frames to each threshold), curves.md and curves.png (success per
     evaluation) from the runs of runs.jsonl that the file's settings and options make now (older
     records stay in runs.jsonl); each file replaced whole."""
-    from common.checkpoint import write_atomic
+    from common.runtime.checkpoint import write_atomic
 
     order = [s.name for s in settings]
     records = current_runs(done_runs(out), bench, settings)

@@ -1,6 +1,6 @@
 """The evaluator: learner weights in, held-out success and return out (paper figs. 4-7).
 
-Wiring only: acting is `common.policy`, the episodes are `common.evaluation.evaluate` on the
+Wiring only: acting is `common.agent.policy`, the episodes are `common.rl.evaluation.evaluate` on the
 evaluation seed range (layouts never trained on). Each time the learner's frames pass the
 next multiple of `eval_every`, or the budget (`max_frames`, which need not be a multiple),
 the first weights at or past that mark are evaluated with the greedy and the sampled policy
@@ -39,10 +39,11 @@ from pathlib import Path
 
 import msgpack
 
-from common import messages, run_folder, topics
-from common.lifecycle import lower_priority
-from common.model import ModelConfig
-from common.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session
+from common.rl.model import ModelConfig
+from common.runtime import run_folder
+from common.runtime.lifecycle import lower_priority
+from common.wire import messages, topics
+from common.wire.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session
 
 log = logging.getLogger("tscl.evaluator")
 
@@ -93,8 +94,8 @@ class EvalConfig:
     """Must match the learner's model."""
 
     def __post_init__(self) -> None:
-        from common.rollout import EVAL_SEEDS
-        from common.subtasks import DEFAULT_GRID
+        from common.env.subtasks import DEFAULT_GRID
+        from common.rl.rollout import EVAL_SEEDS
 
         topics.check_name(self.run, "run")
         if isinstance(self.subtasks, list):
@@ -108,7 +109,7 @@ class EvalConfig:
                 raise ValueError(f"eval.{name} must be in [{lo}, {hi}], got {getattr(self, name)}")
         if not self.subtasks:
             raise ValueError("eval.subtasks must name at least one subtask")
-        from common.model import resolve_device
+        from common.rl.model import resolve_device
 
         resolve_device(self.device, "eval.device")
         for s in self.subtasks:
@@ -132,7 +133,7 @@ def next_mark(frames: int, every: int, budget: int = 0) -> int:
 
 def last_evaluated(run_dir: Path) -> int | None:
     """Frames of the last complete row of eval.jsonl (the rows' source of truth), None if there is none."""
-    from common.runlog import last_row
+    from common.runtime.runlog import last_row
 
     row = last_row(Path(run_dir), run_folder.EVAL)
     return None if row is None else int(row["frames"])
@@ -140,8 +141,8 @@ def last_evaluated(run_dir: Path) -> int | None:
 
 def evaluate_weights(cfg: EvalConfig, weights: messages.Weights) -> dict[str, float]:
     """The eval/ metrics of one weights message on every subtask and policy."""
-    from common.evaluation import evaluate
-    from common.policy import Policy
+    from common.agent.policy import Policy
+    from common.rl.evaluation import evaluate
 
     values: dict[str, float] = {}
     for p in cfg.policies:
@@ -278,8 +279,8 @@ class _EvalProcess:
 
 def run(cfg: EvalConfig, stop: threading.Event) -> int:
     """Evaluate at every mark until stopped (or past max_frames); returns the evaluations made."""
-    from common.checkpoint import DiskFaults, remove_stale_temps, write_atomic
-    from common.runlog import RunLog
+    from common.runtime.checkpoint import DiskFaults, remove_stale_temps, write_atomic
+    from common.runtime.runlog import RunLog
 
     run_dir = Path(cfg.run_dir)
     # Rows at or below the last kept frames are never written again: evaluation resumes at the next mark.
@@ -390,7 +391,7 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
 
 def _check_shapes(model_cfg: ModelConfig):
     """A weights check that loads into a throwaway model: names and shapes must be ours."""
-    from common.policy import Policy
+    from common.agent.policy import Policy
 
     probe = Policy(model_cfg)
     return probe.load
@@ -398,7 +399,7 @@ def _check_shapes(model_cfg: ModelConfig):
 
 def main(cfg: EvalConfig) -> None:
     """Process entry point (spawned by `tscl up --eval-every N`)."""
-    from common.lifecycle import setup_process
+    from common.runtime.lifecycle import setup_process
 
     if cfg.nice:  # this process only relays (its starting imports are most of its CPU time)
         os.nice(cfg.nice)

@@ -1,6 +1,6 @@
 """The learner: trajectories in, A2C updates, weights and metrics out (docs/architecture.md).
 
-Wiring only: the maths lives in `common.a2c` behind `common.training.Trainer`.
+Wiring only: the maths lives in `common.rl.a2c` behind `common.agent.training.Trainer`.
 - sync: one rollout from every live worker at the current version per update (true A2C);
   a worker that does not deliver within `round_timeout_s` of the round's first rollout is
   left out of that round, so a dead worker never stalls training.
@@ -20,10 +20,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from common import messages, run_folder, topics
-from common.a2c import A2CConfig
-from common.model import ModelConfig
-from common.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session, reliable_publisher
+from common.rl.a2c import A2CConfig
+from common.rl.model import ModelConfig
+from common.runtime import run_folder
+from common.wire import messages, topics
+from common.wire.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session, reliable_publisher
 from services.rounds import RolloutCheck, Rounds
 
 log = logging.getLogger("tscl.learner")
@@ -88,7 +89,7 @@ class LearnerConfig:
                 raise ValueError(f"learner.{name} must be >= {lo}, got {getattr(self, name)}")
         if not self.round_timeout_s > 0:
             raise ValueError(f"learner.round_timeout_s must be > 0, got {self.round_timeout_s}")
-        from common.model import resolve_device
+        from common.rl.model import resolve_device
 
         resolve_device(self.device, "learner.device")
         if self.mode not in MODES:
@@ -119,15 +120,15 @@ class LiveSet:
 
 def run(cfg: LearnerConfig, stop: threading.Event) -> int:
     """Train until `stop` is set or `max_frames` is reached; returns the final version."""
-    from common.checkpoint import DiskFaults, remove_stale_temps
-    from common.training import Trainer
+    from common.agent.training import Trainer
+    from common.runtime.checkpoint import DiskFaults, remove_stale_temps
 
     run_dir = Path(cfg.run_dir)
     trainer = Trainer(cfg.model, cfg.a2c, seed=cfg.seed, device=cfg.device)
     ckpt = run_dir / run_folder.CHECKPOINT
     for path in (ckpt, run_dir / run_folder.SNAPSHOTS / "*"):
         remove_stale_temps(path)  # left by a kill mid-save: this process is their only writer
-    from common.runlog import RunLog, last_row
+    from common.runtime.runlog import RunLog, last_row
 
     if cfg.resume and ckpt.exists():
         trainer.load(ckpt)
@@ -239,7 +240,7 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
 
 def main(cfg: LearnerConfig) -> None:
     """Process entry point (spawned by `tscl up`, or run by `tscl learner`)."""
-    from common.lifecycle import setup_process
+    from common.runtime.lifecycle import setup_process
 
     stop = setup_process("learner", cfg.threads)
     run(cfg, stop)

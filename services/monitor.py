@@ -8,9 +8,9 @@ import os
 import sys
 import threading
 
-from common import messages, topics
-from common.cpu_split import cpu_shares
-from common.transport import Rejections, ZenohOptions, decode_or_count, open_session
+from common.runtime.cpu_split import cpu_shares
+from common.wire import messages, topics
+from common.wire.transport import Rejections, ZenohOptions, decode_or_count, open_session
 
 log = logging.getLogger("tscl.monitor")
 

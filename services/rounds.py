@@ -11,8 +11,8 @@ import collections
 import time
 from typing import Callable
 
-from common import messages
-from common.model import ModelConfig
+from common.rl.model import ModelConfig
+from common.wire import messages
 
 MAX_LAG = {"sync": 0, "pipelined": 1}
 """Policy lag each round mode accepts; async accepts up to its `max_policy_lag`."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import threading
 
-from common.transport import ZenohOptions, open_session
+from common.wire.transport import ZenohOptions, open_session
 
 log = logging.getLogger("tscl.router")
 

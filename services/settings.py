@@ -3,7 +3,7 @@
 The tables of a config file are the services' own (`[up]`, `[learner]`, `[worker]`,
 `[teacher]`, `[eval]`) and the sections they share (`[model]`, `[a2c]`, `[zenoh]`,
 `[curriculum]`), each filling the nested field of its name in every service that has one
-(`common.config.assemble`). `tscl` commands, `tscl experiment` and `tscl sweep` all build
+(`common.runtime.config.assemble`). `tscl` commands, `tscl experiment` and `tscl sweep` all build
 their configs here, so a value is checked the same way wherever it comes from.
 """
 
@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from common.config import assemble, known_tables, load_toml, overrides
+from common.runtime.config import assemble, known_tables, load_toml, overrides
 from services.evaluator import EvalConfig
 from services.learner import LearnerConfig
 from services.teacher import TeacherConfig

@@ -1,6 +1,6 @@
 """The teacher: episode results in, subtask assignments and published decisions out (docs/architecture.md).
 
-Wiring only: the curricula live in `common.curricula` and know nothing of zenoh. Each
+Wiring only: the curricula live in `common.curricula.curricula` and know nothing of zenoh. Each
 (worker, env slot) runs the subtask of its last assignment; when it has run the assigned
 number of episodes, the teacher decides again for that slot. A worker that appears (its
 liveliness token) gets an assignment for all its slots at once. Workers keep their last
@@ -8,7 +8,7 @@ assignment while the teacher is away.
 
 Continuity (issue 12): a decision is durable before it is published. The state (curriculum,
 slot counters) and the decisions made since the last save are committed together to
-teacher_state.json (`common.journal`), then appended to teacher_decisions.jsonl, then
+teacher_state.json (`common.runtime.journal`), then appended to teacher_decisions.jsonl, then
 published; episodes waiting in the inbox are decided in one batch per commit. After a
 SIGKILL, --resume loads exactly the state that made the log's last decision and repairs the
 log (a torn line cut, committed decisions that missed it appended), so teacher steps never go
@@ -28,9 +28,10 @@ from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 
-from common import messages, run_folder, topics
-from common.curricula import CurriculumConfig, EpisodeResult
-from common.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session, reliable_publisher
+from common.curricula.curricula import CurriculumConfig, EpisodeResult
+from common.runtime import run_folder
+from common.wire import messages, topics
+from common.wire.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session, reliable_publisher
 
 log = logging.getLogger("tscl.teacher")
 
@@ -48,7 +49,7 @@ class TeacherConfig:
     """Longest time between state saves of episodes that made no decision (a decision is saved
     before it is published), and between retries of a save that failed."""
     grid_file: str | None = None
-    """TOML file with a custom subtask grid (default: common/grids/default.toml)."""
+    """TOML file with a custom subtask grid (default: common/env/grids/default.toml)."""
     max_message_bytes: int = 64 * 1024
     """Larger episode and metrics payloads are refused before decoding."""
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
@@ -60,8 +61,8 @@ class TeacherConfig:
             raise ValueError(f"teacher.save_every_s must be > 0, got {self.save_every_s}")
         if self.max_message_bytes < 256:
             raise ValueError(f"teacher.max_message_bytes must be >= 256, got {self.max_message_bytes}")
-        from common.curricula import make_curriculum_from_grid
-        from common.subtasks import grid_or_default
+        from common.curricula.curricula import make_curriculum_from_grid
+        from common.env.subtasks import grid_or_default
 
         # A trajectory or subtask the grid lacks fails here, not in the running teacher.
         make_curriculum_from_grid(self.curriculum, grid_or_default(self.grid_file))
@@ -71,8 +72,8 @@ class Teacher:
     """The teacher's state machine, apart from the network: results in, (assignment, decision) out."""
 
     def __init__(self, cfg: TeacherConfig):
-        from common.curricula import make_curriculum_from_grid
-        from common.subtasks import grid_or_default
+        from common.curricula.curricula import make_curriculum_from_grid
+        from common.env.subtasks import grid_or_default
 
         self.cfg = cfg
         self.grid = grid_or_default(cfg.grid_file)
@@ -141,8 +142,8 @@ def run(cfg: TeacherConfig, stop: threading.Event) -> Teacher:
 
     import zenoh
 
-    from common.checkpoint import DiskFaults
-    from common.journal import Journal
+    from common.runtime.checkpoint import DiskFaults
+    from common.runtime.journal import Journal
 
     teacher = Teacher(cfg)
     run_dir = Path(cfg.run_dir)
@@ -238,7 +239,7 @@ def run(cfg: TeacherConfig, stop: threading.Event) -> Teacher:
 
 def main(cfg: TeacherConfig) -> None:
     """Process entry point (spawned by `tscl up`, or run by `tscl teacher`)."""
-    from common.lifecycle import setup_process
+    from common.runtime.lifecycle import setup_process
 
     stop = setup_process("teacher", threads=1)
     run(cfg, stop)

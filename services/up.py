@@ -21,8 +21,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from common import messages, run_folder, topics
-from common.transport import DEFAULT_ENDPOINT, Rejections, ZenohOptions, decode_or_count, open_session
+from common.runtime import run_folder
+from common.wire import messages, topics
+from common.wire.transport import DEFAULT_ENDPOINT, Rejections, ZenohOptions, decode_or_count, open_session
 from services import evaluator as evaluator_service
 from services import learner as learner_service
 from services import teacher as teacher_service
@@ -113,7 +114,7 @@ def check_tables(data: dict) -> None:
 
 def _child(target: Callable[[Any], Any], cfg: Any, log_path: str) -> None:
     """Spawned child: stop when `tscl up` dies, send its output to its log file, then run the service's main()."""
-    from common.lifecycle import stop_with_parent
+    from common.runtime.lifecycle import stop_with_parent
 
     stop_with_parent()
     fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
@@ -190,14 +191,14 @@ def run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_cf
     """Run everything until the learner finishes or `stop` is set; returns an exit status.
 
     FolderInUse, before anything in the run folder is touched, if another process holds it."""
-    from common.folder_lock import hold_folder
+    from common.runtime.folder_lock import hold_folder
 
     with hold_folder(up.folder):
         return _run(up, learner_cfg, worker_cfg, stop, teacher_cfg, eval_cfg)
 
 
 def _run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_cfg, eval_cfg) -> int:
-    from common.checkpoint import remove_stale_temps, write_atomic
+    from common.runtime.checkpoint import remove_stale_temps, write_atomic
 
     folder = up.folder
     (folder / run_folder.LOGS).mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,7 @@
 """A rollout worker: household environments + latest weights in, trajectories and episodes out.
 
-Wiring only: environments and rollout collection live in `common.rollout`, acting in
-`common.policy`. Each weights message says how the learner trains: the rollout length, and
+Wiring only: environments and rollout collection live in `common.rl.rollout`, acting in
+`common.agent.policy`. Each weights message says how the learner trains: the rollout length, and
 whether it runs rounds. With rounds (sync) the worker waits for the next weights version after
 each rollout, for at most `sync_wait_s`; pipelined, it skips that wait once after it starts,
 so from then on it collects a rollout while the learner trains on its previous one.
@@ -17,10 +17,10 @@ import time
 import zlib
 from dataclasses import dataclass, field
 
-from common import messages, topics
-from common.cpu_split import CpuSplit
-from common.model import ModelConfig
-from common.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session, reliable_publisher
+from common.rl.model import ModelConfig
+from common.runtime.cpu_split import CpuSplit
+from common.wire import messages, topics
+from common.wire.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session, reliable_publisher
 
 log = logging.getLogger("tscl.worker")
 
@@ -50,7 +50,7 @@ class WorkerConfig:
     max_message_bytes: int = 16 * 2**20
     """Larger weights or assignment payloads are refused before decoding."""
     grid_file: str | None = None
-    """TOML file with a custom subtask grid (default: common/grids/default.toml)."""
+    """TOML file with a custom subtask grid (default: common/env/grids/default.toml)."""
     zenoh: ZenohOptions = field(default_factory=ZenohOptions)
     model: ModelConfig = field(default_factory=ModelConfig)
 
@@ -63,16 +63,16 @@ class WorkerConfig:
                 raise ValueError(f"worker.{name} must be in [{lo}, {hi}], got {getattr(self, name)}")
         if not self.sync_wait_s > 0:
             raise ValueError(f"worker.sync_wait_s must be > 0, got {self.sync_wait_s}")
-        from common.subtasks import grid_or_default
+        from common.env.subtasks import grid_or_default
 
         grid_or_default(self.grid_file).get(self.subtask)  # a bad id fails here, naming the allowed ones
 
 
 def run(cfg: WorkerConfig, stop: threading.Event) -> int:
     """Collect and publish until stopped; returns the frames collected."""
-    from common.policy import Policy
-    from common.rollout import EnvSlots, collect
-    from common.subtasks import grid_or_default
+    from common.agent.policy import Policy
+    from common.env.subtasks import grid_or_default
+    from common.rl.rollout import EnvSlots, collect
 
     grid = grid_or_default(cfg.grid_file)
     stream = zlib.crc32(cfg.worker_id.encode())  # distinct seed streams per worker, stable across restarts
@@ -176,7 +176,7 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
 
 def main(cfg: WorkerConfig) -> None:
     """Process entry point (spawned by `tscl up`, or run by `tscl worker`)."""
-    from common.lifecycle import setup_process
+    from common.runtime.lifecycle import setup_process
 
     stop = setup_process(f"worker {cfg.worker_id}", cfg.threads)
     run(cfg, stop)

@@ -101,7 +101,7 @@ def wait_for(predicate, timeout: float, interval: float = 0.2, what: str = "cond
 
 def connect_to_up(endpoint: str, up: subprocess.Popen, procs: Procs, timeout: float = 60):
     """A client session on the router that a starting `tscl up` embeds (retried until it listens)."""
-    from common.transport import ZenohOptions, open_session
+    from common.wire.transport import ZenohOptions, open_session
 
     session = None
 

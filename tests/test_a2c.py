@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from common.a2c import A2CConfig, a2c_loss, concat_rollouts, gae, make_optimizer, update, vtrace
-from common.model import ACModel, ModelConfig
-from common.rollout import Rollout
+from common.rl.a2c import A2CConfig, a2c_loss, concat_rollouts, gae, make_optimizer, update, vtrace
+from common.rl.model import ACModel, ModelConfig
+from common.rl.rollout import Rollout
 
 SIZES = dict(vocab_size=40, n_types=20, n_colors=8, n_states=3)
 
@@ -246,7 +246,7 @@ def test_memory_is_reset_at_dones():
     model = make_model(use_memory=True)
     a, b = make_rollout(seed=1), make_rollout(seed=1)
     b.images[:3, 0] = 0  # change env 0 before and at its done (step 2) only
-    from common.a2c import _evaluate
+    from common.rl.a2c import _evaluate
     with torch.no_grad():
         _, va, _ = _evaluate(model, a)
         _, vb, _ = _evaluate(model, b)
@@ -291,7 +291,7 @@ def test_config_defaults_and_optimizers():
 
 @pytest.mark.parametrize("normalize", [False, True])
 def test_advantage_normalisation(monkeypatch, normalize):
-    import common.a2c as a2c
+    import common.rl.a2c as a2c
 
     seen = {}
     real = a2c.a2c_loss
@@ -318,7 +318,7 @@ DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
 def test_trainer_on_a_device_matches_the_cpu(device):
     """The learner on another device makes the same update (to float tolerance) and still
     publishes CPU arrays; only the CPU runs here unless a GPU is present."""
-    from common.training import Trainer
+    from common.agent.training import Trainer
 
     cfg = ModelConfig(**SIZES)
     ref, other = Trainer(cfg, A2CConfig(), seed=3), Trainer(cfg, A2CConfig(), seed=3, device=device)
@@ -334,10 +334,10 @@ def test_the_learner_replays_what_the_worker_did(use_memory):
     # The learner's pass over a rollout must give the log-probabilities the worker acted with:
     # with memory, from the state the worker carried into the rollout, and from zero after an
     # episode ended inside it (3-step episodes in 5-step rollouts).
-    from common.a2c import _evaluate
-    from common.household import HouseholdEnv
-    from common.policy import Policy
-    from common.rollout import EnvSlots, collect
+    from common.agent.policy import Policy
+    from common.env.household import HouseholdEnv
+    from common.rl.a2c import _evaluate
+    from common.rl.rollout import EnvSlots, collect
 
     torch.manual_seed(0)
     policy = Policy(ModelConfig(use_memory=use_memory, memory_size=16), seed=1)

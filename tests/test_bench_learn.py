@@ -170,7 +170,7 @@ def test_a_bad_sweep_file_is_one_error_naming_what_is_wrong(tmp_path, text, mess
 def fake_measure(results: dict):
     """A stand-in for bench learn's measure: the frames each setting 'reaches' its thresholds at
     (by its config's lr), or RuntimeError; the calls in `results['calls']`."""
-    from common.config import load_toml
+    from common.runtime.config import load_toml
     from lab.bench_learn import Run
 
     def measure(cfg, system, task, seed, log=None, work_dir=None):
@@ -244,7 +244,7 @@ def test_a_failed_run_is_kept_and_the_sweep_goes_on(tmp_path, monkeypatch):
 
 
 def test_one_sweep_command_at_a_time_per_folder(tmp_path, monkeypatch):
-    from common.folder_lock import FolderInUse, hold_folder
+    from common.runtime.folder_lock import FolderInUse, hold_folder
 
     monkeypatch.setattr(sweep, "measure", fake_measure({}))
     path, out = tmp_path / "s.toml", tmp_path / "out"

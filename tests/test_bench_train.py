@@ -10,10 +10,10 @@ import torch
 from typer.testing import CliRunner
 
 from cli import app
-from common import messages
-from common.model import ACModel, ModelConfig, parameters_to_arrays
-from common.policy import Policy
-from common.rollout import EnvSlots
+from common.agent.policy import Policy
+from common.rl.model import ACModel, ModelConfig, parameters_to_arrays
+from common.rl.rollout import EnvSlots
+from common.wire import messages
 
 HAS_TORCH_AC = importlib.util.find_spec("torch_ac") is not None
 

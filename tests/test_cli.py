@@ -149,8 +149,8 @@ def test_help_shows_square_brackets_as_written(cmd, shown):
 def test_evaluating_a_checkpoint_of_another_model_names_the_config(tmp_path):
     import json
 
-    from common.checkpoint import save_torch
-    from common.model import ACModel, ModelConfig
+    from common.rl.model import ACModel, ModelConfig
+    from common.runtime.checkpoint import save_torch
 
     # A checkpoint written before checkpoints kept their model's options: --config says the model.
     path = tmp_path / "old.pt"
@@ -170,9 +170,9 @@ def test_evaluating_a_checkpoint_of_another_model_names_the_config(tmp_path):
 def test_a_checkpoint_says_its_model(tmp_path):
     import json
 
-    from common.a2c import A2CConfig
-    from common.model import ACModel, ModelConfig
-    from common.training import Trainer, save_snapshot
+    from common.agent.training import Trainer, save_snapshot
+    from common.rl.a2c import A2CConfig
+    from common.rl.model import ACModel, ModelConfig
 
     cfg = ModelConfig(film=True, use_memory=True, memory_size=16)
     snapshot = save_snapshot(tmp_path / "snapshots", ACModel(cfg), version=3, frames=100)
@@ -187,8 +187,8 @@ def test_a_checkpoint_says_its_model(tmp_path):
 
 
 def test_a_checkpoint_with_a_bad_model_config_is_refused(tmp_path):
-    from common.checkpoint import save_torch
-    from common.model import ACModel, ModelConfig
+    from common.rl.model import ACModel, ModelConfig
+    from common.runtime.checkpoint import save_torch
 
     path = tmp_path / "bad.pt"
     save_torch(path, {"model": ACModel(ModelConfig()).state_dict(), "model_config": {"film": "yes"}, "version": 0,
@@ -199,9 +199,9 @@ def test_a_checkpoint_with_a_bad_model_config_is_refused(tmp_path):
 
 
 def test_resuming_with_another_model_is_refused_before_anything_starts(tmp_path):
-    from common.a2c import A2CConfig
-    from common.model import ModelConfig
-    from common.training import Trainer
+    from common.agent.training import Trainer
+    from common.rl.a2c import A2CConfig
+    from common.rl.model import ModelConfig
 
     path = Trainer(ModelConfig(film=True), A2CConfig()).save(tmp_path)
     before = path.read_bytes()

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from common.config import ConfigError, assemble, known_tables
+from common.runtime.config import ConfigError, assemble, known_tables
 from services import settings
 
 

@@ -5,7 +5,7 @@ import time
 
 import pytest
 
-from common.cpu_split import CPU_PHASES, CpuSplit, cpu_shares
+from common.runtime.cpu_split import CPU_PHASES, CpuSplit, cpu_shares
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -12,8 +12,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from common import bandits
-from common.curricula import NAMES, CurriculumConfig, EpisodeResult, make_curriculum, make_curriculum_from_grid
+from common.curricula import bandits
+from common.curricula.curricula import (
+    NAMES,
+    CurriculumConfig,
+    EpisodeResult,
+    make_curriculum,
+    make_curriculum_from_grid,
+)
 
 IDS = tuple(f"M{m}S{s}" for m in (1, 2, 3) for s in (1, 2, 3))
 TRAJ = {

@@ -8,19 +8,19 @@ from __future__ import annotations
 
 import errno
 import json
-import time
 import logging
 import signal
 import subprocess
 import threading
+import time
 from pathlib import Path
 
 import pytest
 import torch
 
-from common.checkpoint import DiskFaults, load_torch, save_torch, write_atomic
-from common.journal import Journal
-from common.runlog import LineFile, RunLog
+from common.runtime.checkpoint import DiskFaults, load_torch, save_torch, write_atomic
+from common.runtime.journal import Journal
+from common.runtime.runlog import LineFile, RunLog
 from tests.conftest import wait_for
 from tests.test_distributed import metrics, start_system
 
@@ -128,7 +128,7 @@ def test_a_torn_last_line_is_cut_off_on_open(tmp_path):
 def test_readers_of_a_live_log_see_whole_lines_only(tmp_path):
     # A reader racing an append (or after a kill) can see a last line without its newline: a
     # CSV row torn inside its frames field would read as a row at the wrong frames.
-    from common.runlog import whole_lines
+    from common.runtime.runlog import whole_lines
     from lab import plots
     from lab.experiment import frames_so_far
 
@@ -164,8 +164,8 @@ def test_tensorboard_events_refused_by_a_full_disk_cost_nothing_but_events(disk,
     # file once the disk takes writes again.
     import threading
 
-    import common.runlog as runlog
-    from common.lifecycle import thread_excepthook
+    import common.runtime.runlog as runlog
+    from common.runtime.lifecycle import thread_excepthook
 
     monkeypatch.setattr(runlog, "TB_RETRY_S", 0.0)
     monkeypatch.setattr(threading, "excepthook", thread_excepthook)  # as every service has it
@@ -371,7 +371,7 @@ def test_teacher_on_a_full_disk_holds_its_decisions_until_they_are_saved(disk, p
 def test_a_thread_dying_of_an_os_error_logs_one_line_and_others_keep_their_traceback(caplog, capsys, monkeypatch):
     import threading
 
-    from common.lifecycle import thread_excepthook
+    from common.runtime.lifecycle import thread_excepthook
 
     monkeypatch.setattr(threading, "excepthook", thread_excepthook)
 

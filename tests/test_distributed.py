@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from common.runlog import whole_lines
+from common.runtime.runlog import whole_lines
 from tests.conftest import alive, children_of, wait_for
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]

@@ -14,9 +14,9 @@ from minigrid.core import constants as minigrid_constants
 from minigrid.minigrid_env import MiniGridEnv
 
 import common
-from common import encoding
-from common.household import Actions, HouseholdEnv
-from common.subtasks import DEFAULT_GRID
+from common.env import encoding
+from common.env.household import Actions, HouseholdEnv
+from common.env.subtasks import DEFAULT_GRID
 
 
 @pytest.mark.parametrize("subtask", DEFAULT_GRID.ids)
@@ -178,8 +178,8 @@ def test_import_common_is_cheap():
     import subprocess
     import sys
 
-    code = ("import sys, common, common.encoding, common.tokenizer, common.subtasks, gymnasium;"
+    code = ("import sys, common, common.env.encoding, common.env.tokenizer, common.env.subtasks, gymnasium;"
             "assert common.ENV_ID in gymnasium.registry;"
-            "bad = [m for m in ('minigrid', 'pygame', 'common.household') if m in sys.modules];"
+            "bad = [m for m in ('minigrid', 'pygame', 'common.env.household') if m in sys.modules];"
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)

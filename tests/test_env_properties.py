@@ -11,10 +11,10 @@ from collections import Counter, deque
 import pytest
 from minigrid.core.world_object import Door
 
-from common.encoding import ROOM_FURNITURE, ROOM_TYPES
-from common.household import HouseholdEnv, HouseholdObject
-from common.missions import ROOM_WORDS, TEMPLATES
-from common.subtasks import DEFAULT_GRID
+from common.env.encoding import ROOM_FURNITURE, ROOM_TYPES
+from common.env.household import HouseholdEnv, HouseholdObject
+from common.env.missions import ROOM_WORDS, TEMPLATES
+from common.env.subtasks import DEFAULT_GRID
 
 SEEDS = range(500)
 M3_LEVELS = ["M3S1", "M3S2", "M3S3"]

@@ -7,8 +7,8 @@ import itertools
 import numpy as np
 from minigrid.core.grid import Grid
 
-from common.encoding import APPLIANCE_TYPES, FURNITURE_TYPES, OBJECT_COLORS, OBJECT_TYPES
-from common.household import Appliance, Furniture, HouseholdEnv, HouseholdObject
+from common.env.encoding import APPLIANCE_TYPES, FURNITURE_TYPES, OBJECT_COLORS, OBJECT_TYPES
+from common.env.household import Appliance, Furniture, HouseholdEnv, HouseholdObject
 
 
 def _things():

@@ -7,7 +7,7 @@ from collections import deque
 import pytest
 from minigrid.core.world_object import Door
 
-from common.household import Actions, HouseholdEnv
+from common.env.household import Actions, HouseholdEnv
 
 _DIRS = ((1, 0), (0, 1), (-1, 0), (0, -1))
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from common import tokenizer
-from common.household import HouseholdEnv
-from common.rollout import EnvSlots
+from common.env import tokenizer
+from common.env.household import HouseholdEnv
+from common.rl.rollout import EnvSlots
 
 TURN_LEFT = np.zeros(2, np.int64)
 

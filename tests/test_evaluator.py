@@ -11,7 +11,7 @@ import threading
 import msgpack
 import pytest
 
-from common import messages, topics
+from common.wire import messages, topics
 from services.evaluator import EvalConfig, MarkGate, last_evaluated, next_mark
 from tests.conftest import connect_to_up
 
@@ -45,7 +45,7 @@ def _weights_at(frames) -> bytes:
 
 
 def test_every_mark_keeps_its_own_weights_however_late_the_loop_looks():
-    from common.transport import Inbox
+    from common.wire.transport import Inbox
 
     every = 250
     inbox = Inbox(64, 2**20, accept=MarkGate(0, every))
@@ -182,7 +182,7 @@ def test_a_lowered_process_can_be_given_back_its_priority():
     import subprocess
     import sys
 
-    from common.lifecycle import lower_priority, restore_priority
+    from common.runtime.lifecycle import lower_priority, restore_priority
 
     child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
     try:
@@ -202,7 +202,7 @@ def test_a_service_process_keeps_large_freed_buffers_where_glibc_is():
     import sys
     from pathlib import Path
 
-    code = "from common.lifecycle import keep_large_buffers; print(keep_large_buffers())"
+    code = "from common.runtime.lifecycle import keep_large_buffers; print(keep_large_buffers())"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
                          cwd=Path(__file__).resolve().parents[1])
     assert out.returncode == 0, out.stderr

@@ -12,10 +12,9 @@ import pytest
 from typer.testing import CliRunner
 
 from cli import app
-from common import run_folder
-from lab import analysis_plan
+from common.runtime import run_folder
+from lab import analysis_plan, suites
 from lab import experiment as ex
-from lab import suites
 from services import settings
 from tests.conftest import alive, children_of, wait_for
 

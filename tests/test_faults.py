@@ -85,7 +85,7 @@ def test_up_restarts_a_crashed_worker(procs, endpoint, tmp_path):
 
 HANGS_ON_STOP = """
 import sys, threading
-from common.lifecycle import setup_process
+from common.runtime.lifecycle import setup_process
 
 stop = setup_process("hangs", stop_within=float(sys.argv[1]))
 print("ready", flush=True)

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from lab import analysis_plan, findings, plots
-from lab import suites
+from lab import analysis_plan, findings, plots, suites
 from tests.test_plots import make_suite
 
 

@@ -12,13 +12,13 @@ import threading
 
 import pytest
 
-from common.folder_lock import FolderInUse, held_by_another, hold_folder
+from common.runtime.folder_lock import FolderInUse, held_by_another, hold_folder
 from lab import experiment as ex
 from tests.conftest import ROOT
 
 pytestmark = pytest.mark.timeout(120)
 
-HOLD = "import sys, time; from common.folder_lock import hold_folder\nwith hold_folder(sys.argv[1]):\n    print('held', flush=True); time.sleep(600)"
+HOLD = "import sys, time; from common.runtime.folder_lock import hold_folder\nwith hold_folder(sys.argv[1]):\n    print('held', flush=True); time.sleep(600)"
 
 
 def _holder(folder) -> subprocess.Popen:

@@ -28,8 +28,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from common import messages, topics
-from common.transport import LOG_EVERY_S, ZenohOptions, open_session, reliable_publisher
+from common.wire import messages, topics
+from common.wire.transport import LOG_EVERY_S, ZenohOptions, open_session, reliable_publisher
 from tests.conftest import connect_to_up, wait_for
 from tests.test_messages import make_rollout, make_trajectory
 

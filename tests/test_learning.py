@@ -19,13 +19,13 @@ EPISODES = 300
 def random_policy_success(episodes: int) -> float:
     import torch
 
-    from common.evaluation import evaluate
+    from common.rl.evaluation import evaluate
 
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)
 
     class Uniform:
-        """A memoryless policy of uniformly random actions, acting as `common.policy.Policy` does."""
+        """A memoryless policy of uniformly random actions, acting as `common.agent.policy.Policy` does."""
 
         def initial_memory(self, n):
             return None

@@ -6,13 +6,13 @@ import msgpack
 import numpy as np
 import pytest
 
-from common import messages as m
-from common.rollout import Rollout
+from common.rl.rollout import Rollout
+from common.wire import messages as m
 
 
 def random_images(rng, shape) -> np.ndarray:
     """Cells with type, colour and state ids in the encoding's ranges."""
-    from common.encoding import N_COLORS, N_STATES, N_TYPES
+    from common.env.encoding import N_COLORS, N_STATES, N_TYPES
 
     return np.stack([rng.integers(0, n, shape) for n in (N_TYPES, N_COLORS, N_STATES)], axis=-1).astype(np.uint8)
 
@@ -195,7 +195,7 @@ def test_protocol_doc_is_current():
     from pathlib import Path
 
     doc = (Path(__file__).resolve().parents[1] / "docs" / "protocol.md").read_text()
-    assert m.protocol_markdown() in doc, "regenerate docs/protocol.md from common.messages.protocol_markdown()"
+    assert m.protocol_markdown() in doc, "regenerate docs/protocol.md from common.wire.messages.protocol_markdown()"
 
 
 def test_metrics_doc_names_every_learner_and_evaluator_column():

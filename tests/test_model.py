@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from common.model import ACModel, ModelConfig, load_arrays, parameters_to_arrays
+from common.rl.model import ACModel, ModelConfig, load_arrays, parameters_to_arrays
 
 # Explicit sizes so these tests do not depend on the tokenizer/encoding modules.
 SIZES = dict(vocab_size=40, n_types=20, n_colors=8, n_states=3)
@@ -209,7 +209,7 @@ def test_acting_from_the_actor_head_matches_the_full_forward(greedy):
     # Categorical that ACModel.forward returns.
     import numpy as np
 
-    from common.policy import Policy
+    from common.agent.policy import Policy
     from tests.test_messages import random_images
 
     rng = np.random.default_rng(3)
@@ -231,8 +231,8 @@ def test_policy_load_reaches_the_model_every_time():
     # parameters, and the mission cache of the old version must go.
     import numpy as np
 
-    from common import messages
-    from common.policy import Policy
+    from common.agent.policy import Policy
+    from common.wire import messages
 
     policy = Policy(ModelConfig(), greedy=True)
     images, directions, tokens = (np.zeros((2, 7, 7, 3), np.uint8), np.zeros(2, np.uint8),

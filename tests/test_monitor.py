@@ -5,7 +5,7 @@ import io
 import pytest
 from rich.console import Console
 
-from common import messages
+from common.wire import messages
 from services import monitor
 
 pytestmark = pytest.mark.timeout(60)

@@ -28,8 +28,8 @@ PORT = 7447
 
 RECORDER = """
 import sys, time
-from common import topics
-from common.transport import ZenohOptions, open_session
+from common.wire import topics
+from common.wire.transport import ZenohOptions, open_session
 endpoint, run, out = sys.argv[1:4]
 log = open(out, "a", buffering=1)
 with open_session(ZenohOptions(mode="client", connect=(endpoint,))) as s:

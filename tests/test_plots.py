@@ -15,10 +15,9 @@ import pytest
 from typer.testing import CliRunner
 
 from cli import app
-from common import run_folder
+from common.runtime import run_folder
 from lab import experiment as ex
-from lab import plots
-from lab import suites
+from lab import plots, suites
 from services.evaluator import EvalConfig
 
 SCALE = 0.01  # budget 50K frames, evaluated every 2.5K

@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from common import messages as m
-from common.model import ModelConfig
+from common.rl.model import ModelConfig
+from common.wire import messages as m
 from services.rounds import RolloutCheck, Rounds
 from tests.test_messages import make_rollout
 

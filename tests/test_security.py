@@ -2,7 +2,7 @@
 
 Certificates are made per test session by deploy/make-certs.sh into a temporary folder; the
 deploy configs are copied there with their /etc/tscl paths pointed at it. Sessions are opened
-with common.transport (the path every service takes), the router in router mode on a free
+with common.wire.transport (the path every service takes), the router in router mode on a free
 loopback port.
 """
 
@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from common import topics
-from common.transport import ZenohOptions, open_session
+from common.wire import topics
+from common.wire.transport import ZenohOptions, open_session
 from tests.conftest import ROOT, free_port, wait_for
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]

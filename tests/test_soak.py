@@ -23,8 +23,9 @@ import msgpack
 import numpy as np
 import pytest
 
-from common import messages, run_folder, topics
-from common.checkpoint import load_torch
+from common.runtime import run_folder
+from common.runtime.checkpoint import load_torch
+from common.wire import messages, topics
 from tests.conftest import connect_to_up, wait_for
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]

@@ -7,9 +7,9 @@ import tomllib
 
 import pytest
 
-from common.household import HouseholdEnv
-from common.missions import TEMPLATES
-from common.subtasks import DEFAULT_GRID, DEFAULT_GRID_PATH, GridError, load_grid, parse_grid
+from common.env.household import HouseholdEnv
+from common.env.missions import TEMPLATES
+from common.env.subtasks import DEFAULT_GRID, DEFAULT_GRID_PATH, GridError, load_grid, parse_grid
 
 
 def test_default_grid_is_spec_section_3():

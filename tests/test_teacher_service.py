@@ -13,8 +13,9 @@ import msgpack
 import numpy as np
 import pytest
 
-from common import messages, run_folder, topics
-from common.curricula import CurriculumConfig
+from common.curricula.curricula import CurriculumConfig
+from common.runtime import run_folder
+from common.wire import messages, topics
 from services.teacher import Teacher, TeacherConfig
 from tests.conftest import connect_to_up, wait_for
 
@@ -140,7 +141,7 @@ class Client:
     """The test's own zenoh client: a fake worker (liveliness token, episodes) and a listener."""
 
     def __init__(self, endpoint: str, run: str = "t", worker: str = "w0"):
-        from common.transport import ZenohOptions, open_session, reliable_publisher
+        from common.wire.transport import ZenohOptions, open_session, reliable_publisher
 
         self.run, self.worker = run, worker
         self.session = open_session(ZenohOptions(mode="client", connect=(endpoint,)))

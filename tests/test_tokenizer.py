@@ -8,11 +8,11 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from common import tokenizer
-from common.encoding import APPLIANCE_TYPES, OBJECT_COLORS, OBJECT_TYPES
-from common.household import HouseholdEnv
-from common.missions import ROOM_WORDS, TEMPLATES
-from common.tokenizer import MAX_TOKENS, PAD_ID, UNK_ID, VOCAB, VOCAB_SIZE, encode
+from common.env import tokenizer
+from common.env.encoding import APPLIANCE_TYPES, OBJECT_COLORS, OBJECT_TYPES
+from common.env.household import HouseholdEnv
+from common.env.missions import ROOM_WORDS, TEMPLATES
+from common.env.tokenizer import MAX_TOKENS, PAD_ID, UNK_ID, VOCAB, VOCAB_SIZE, encode
 
 
 def test_vocabulary_layout():

@@ -17,7 +17,7 @@ from typing import Any, Callable
 
 import zenoh
 
-from common import messages
+from common.wire import messages
 
 log = logging.getLogger("tscl.transport")
 

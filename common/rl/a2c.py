@@ -15,8 +15,8 @@ import torch
 from torch import nn
 from torch.distributions import Categorical
 
-from common.model import as_tensor
-from common.rollout import Rollout
+from common.rl.model import as_tensor
+from common.rl.rollout import Rollout
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.rollout import EVAL_SEEDS
+from common.rl.rollout import EVAL_SEEDS
 
 
 def evaluate(policy, subtask: str, episodes: int, *, batch: int = 256, first_seed: int = EVAL_SEEDS[0]) -> dict[str, float]:
     """Run `episodes` episodes with seeds first_seed, first_seed+1, ...; every one is counted, long or short.
 
-    `policy` acts as `common.policy.Policy` does: `policy(images, directions, tokens, memory) ->
+    `policy` acts as `common.agent.policy.Policy` does: `policy(images, directions, tokens, memory) ->
     (actions, logp, memory)`, and `policy.initial_memory(n)` (None for a memoryless one)."""
-    from common import tokenizer
-    from common.household import HouseholdEnv
+    from common.env import tokenizer
+    from common.env.household import HouseholdEnv
 
     if not (EVAL_SEEDS[0] <= first_seed and first_seed + episodes <= EVAL_SEEDS[1]):
         raise ValueError(f"evaluation seeds must lie in [{EVAL_SEEDS[0]}, {EVAL_SEEDS[1]})")

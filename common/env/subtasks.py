@@ -1,7 +1,7 @@
 """The subtask grid (paper fig. 3): mission levels x spatial levels, and the trajectories.
 
 A subtask id is a mission level name followed by a spatial level name ("M2S1"). The default
-grid lives in ``common/grids/default.toml``; ``load_grid`` reads any file of the same shape
+grid lives in ``common/env/grids/default.toml``; ``load_grid`` reads any file of the same shape
 and validates it, naming the offending field in its error.
 """
 
@@ -13,8 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from common.encoding import OBJECT_COLORS, OBJECT_TYPES, ROOM_TYPES
-from common.missions import FETCH_TEMPLATES, SWITCH_TEMPLATES, TEMPLATES
+from common.env.encoding import OBJECT_COLORS, OBJECT_TYPES, ROOM_TYPES
+from common.env.missions import FETCH_TEMPLATES, SWITCH_TEMPLATES, TEMPLATES
 
 MIN_ROOM_SIZE = 6
 """Smallest room side (walls included) that still fits a kitchen's six items and objects."""
@@ -32,7 +32,7 @@ class MissionLevel:
     name: "M1", "M2", ...
     fetch_prob: probability of a fetch mission (the rest are switch missions).
     object_types, colors: what objects are drawn from.
-    templates: allowed keys of common.missions.TEMPLATES.
+    templates: allowed keys of common.env.missions.TEMPLATES.
     """
 
     name: str
@@ -83,7 +83,7 @@ class SubtaskGrid:
 
 
 def load_grid(path: str | Path) -> SubtaskGrid:
-    """Read and validate a grid TOML file (see common/grids/default.toml for the shape)."""
+    """Read and validate a grid TOML file (see common/env/grids/default.toml for the shape)."""
     try:
         with open(path, "rb") as f:
             data = tomllib.load(f)

@@ -12,12 +12,12 @@ from pathlib import Path
 
 import torch
 
-from common import a2c, checkpoint, messages
-from common import run_folder
-from common.config import build, to_dict
-from common.model import ACModel, ModelConfig, parameters_to_arrays, resolve_device
-from common.rollout import Rollout
-
+from common.rl import a2c
+from common.rl.model import ACModel, ModelConfig, parameters_to_arrays, resolve_device
+from common.rl.rollout import Rollout
+from common.runtime import checkpoint, run_folder
+from common.runtime.config import build, to_dict
+from common.wire import messages
 
 
 class Trainer:

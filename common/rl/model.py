@@ -18,25 +18,25 @@ N_DIRECTIONS = 4  # minigrid: 0 right, 1 down, 2 left, 3 up
 
 
 def _vocab_size() -> int:
-    from common.tokenizer import VOCAB_SIZE  # lazy: the tokenizer module is a sibling service's
+    from common.env.tokenizer import VOCAB_SIZE  # lazy: the tokenizer module is a sibling service's
 
     return VOCAB_SIZE
 
 
 def _n_types() -> int:
-    from common.encoding import N_TYPES
+    from common.env.encoding import N_TYPES
 
     return N_TYPES
 
 
 def _n_colors() -> int:
-    from common.encoding import N_COLORS
+    from common.env.encoding import N_COLORS
 
     return N_COLORS
 
 
 def _n_states() -> int:
-    from common.encoding import N_STATES
+    from common.env.encoding import N_STATES
 
     return N_STATES
 
@@ -46,13 +46,13 @@ class ModelConfig:
     """Sizes of the agent. Defaults follow torch-ac's MiniGrid model where the paper is silent."""
 
     vocab_size: int = field(default_factory=_vocab_size)
-    """Number of token ids, PAD (0) included; default `common.tokenizer.VOCAB_SIZE`."""
+    """Number of token ids, PAD (0) included; default `common.env.tokenizer.VOCAB_SIZE`."""
     n_types: int = field(default_factory=_n_types)
-    """Number of object-type ids in image channel 0; default `common.encoding.N_TYPES`."""
+    """Number of object-type ids in image channel 0; default `common.env.encoding.N_TYPES`."""
     n_colors: int = field(default_factory=_n_colors)
-    """Number of colour ids in image channel 1; default `common.encoding.N_COLORS`."""
+    """Number of colour ids in image channel 1; default `common.env.encoding.N_COLORS`."""
     n_states: int = field(default_factory=_n_states)
-    """Number of state ids in image channel 2; default `common.encoding.N_STATES`."""
+    """Number of state ids in image channel 2; default `common.env.encoding.N_STATES`."""
     cell_embedding_dim: int = 8
     """Embedding size of each of a cell's type, colour and state; the conv sees 3x this."""
     conv_channels: tuple[int, int, int] = (16, 32, 64)

@@ -19,8 +19,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from common.checkpoint import DiskFaults, load_json, remove_stale_temps, write_atomic
-from common.runlog import LineFile
+from common.runtime.checkpoint import DiskFaults, load_json, remove_stale_temps, write_atomic
+from common.runtime.runlog import LineFile
 
 LOG_KEY = "log"
 """Key of the commit's own record in the state file: {"size": bytes, "rows": [line, ...]}."""

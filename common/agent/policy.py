@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from common import messages
-from common.model import ACModel, ModelConfig, as_tensor, load_arrays, resolve_device
+from common.rl.model import ACModel, ModelConfig, as_tensor, load_arrays, resolve_device
+from common.wire import messages
 
 
 class Policy:

@@ -82,7 +82,7 @@ class EnvSlots:
     """
 
     def __init__(self, n: int, subtask: str, seed: int, *, seeds: tuple[int, int] = TRAIN_SEEDS, make_env=None):
-        from common.household import HouseholdEnv  # the env pulls in minigrid; only workers need it
+        from common.env.household import HouseholdEnv  # the env pulls in minigrid; only workers need it
 
         self._make_env = make_env or (lambda s: HouseholdEnv(subtask=s))
         self._rngs = [np.random.default_rng([seed, i]) for i in range(n)]
@@ -131,7 +131,7 @@ class EnvSlots:
 
     @staticmethod
     def _encode(mission: str) -> np.ndarray:
-        from common import tokenizer
+        from common.env import tokenizer
 
         return tokenizer.encode(mission)
 

@@ -23,7 +23,7 @@ appliance ends the episode with reward 0; so does running out of steps (truncati
 Observation. minigrid's 7x7 egocentric view with minigrid's occlusion rule, computed from
 a numpy copy of the encoded grid instead of minigrid's per-cell Python objects (the copy is
 updated on every change, so both always agree; a test checks them against minigrid's own
-``gen_obs``). Codes are those of ``common.encoding``.
+``gen_obs``). Codes are those of ``common.env.encoding``.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ from minigrid.utils.rendering import (
     point_in_triangle,
 )
 
-from common.encoding import (
+from common.env.encoding import (
     APPLIANCE_TYPES,
     COLOR_TO_IDX,
     FURNITURE_COLOR,
@@ -58,8 +58,8 @@ from common.encoding import (
     ROOM_TYPES,
     STATE_TO_IDX,
 )
-from common.missions import sample_mission
-from common.subtasks import DEFAULT_GRID, SubtaskGrid
+from common.env.missions import sample_mission
+from common.env.subtasks import DEFAULT_GRID, SubtaskGrid
 
 VIEW = 7
 _PAD = VIEW - 1  # the encoded grid is padded with walls so a view slice never leaves it
@@ -288,7 +288,7 @@ class HouseholdEnv(MiniGridEnv):
     subtask: a subtask id of `grid` (default the target, M3S3); can be changed per episode
       with ``reset(options={"subtask": id})``.
     max_steps: fixed episode limit; None means ``3 * interior_cells`` of each layout.
-    grid: the SubtaskGrid (default common.subtasks.DEFAULT_GRID).
+    grid: the SubtaskGrid (default common.env.subtasks.DEFAULT_GRID).
     """
 
     # rgb_array only: "human" would open a pygame window, which nothing here needs

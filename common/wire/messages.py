@@ -22,8 +22,8 @@ from typing import Any, Callable, ClassVar
 import msgpack
 import numpy as np
 
-from common import topics
-from common.rollout import Rollout
+from common.rl.rollout import Rollout
+from common.wire import topics
 
 SCHEMA_VERSION = 2
 MAX_NAME = 64

@@ -41,7 +41,7 @@ APPLIANCE_WORDS = {"tv": "tv", "light": "light"}
 
 
 class MissionLevelLike(Protocol):
-    """What sampling needs from a mission level (common.subtasks.MissionLevel)."""
+    """What sampling needs from a mission level (common.env.subtasks.MissionLevel)."""
 
     fetch_prob: float
     object_types: tuple[str, ...]

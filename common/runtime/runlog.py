@@ -18,8 +18,8 @@ import os
 import time
 from pathlib import Path
 
-from common import run_folder
-from common.checkpoint import DiskFaults
+from common.runtime import run_folder
+from common.runtime.checkpoint import DiskFaults
 
 ROWS_KEPT = 10_000
 """Rows held in memory while the disk refuses them; older ones are dropped beyond it."""

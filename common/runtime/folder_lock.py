@@ -15,8 +15,7 @@ import os
 from pathlib import Path
 from typing import Iterator
 
-from common import run_folder
-
+from common.runtime import run_folder
 
 
 class FolderInUse(ValueError):

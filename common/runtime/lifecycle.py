@@ -10,7 +10,6 @@ import signal
 import sys
 import threading
 
-
 STOP_WITH_PARENT_ENV = "TSCL_STOP_WITH_PARENT"
 """Set to 1 in a child's environment by a tool that starts it (`tscl experiment`, `tscl sweep`):
 the child stops when the tool dies, as `tscl up`'s own children do."""
@@ -93,7 +92,7 @@ def thread_excepthook(args: threading.ExceptHookArgs) -> None:
     """A thread that dies of an OSError logs one line; anything else keeps its traceback.
 
     TensorBoard's writer thread dies when the disk is full: the run log that owns it counts the
-    refused save, logs it and starts a new writer later (common.runlog), so a traceback per
+    refused save, logs it and starts a new writer later (common.runtime.runlog), so a traceback per
     outage would only look like a crash.
     """
     if isinstance(args.exc_value, OSError):

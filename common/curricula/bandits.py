@@ -1,6 +1,6 @@
 """The maths of the Teacher-Student curricula (Matiisen et al., arXiv 1707.00183; paper 3.3).
 
-Plain functions over floats and numpy arrays; the curricula in `common.curricula` keep the
+Plain functions over floats and numpy arrays; the curricula in `common.curricula.curricula` keep the
 state and call these. Algorithm numbers refer to Matiisen et al.: 1 online, 2 naive,
 3 window, 4 sampling.
 """

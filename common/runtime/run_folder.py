@@ -2,7 +2,7 @@
 benchmarks and the plots all take the names from here.
 
 A run folder is what one `tscl up` writes (`runs/<run>`, or `--run-dir`). Append-only logs
-are written by `common.runlog.RunLog` as `<stem>.jsonl` and `<stem>.csv`.
+are written by `common.runtime.runlog.RunLog` as `<stem>.jsonl` and `<stem>.csv`.
 """
 
 CONFIG = "config.json"

@@ -2,7 +2,7 @@
 
 One small interface, `Curriculum`: `update` on every episode result, `next` when a worker asks
 what to run. Nothing here knows the transport; `services/teacher` moves results and decisions
-between zenoh and these objects. The maths lives in `common.bandits`.
+between zenoh and these objects. The maths lives in `common.curricula.bandits`.
 
 Time is counted two ways: the teacher step (number of episode results seen, the "t" of the
 bandit algorithms and the window regression) and the learner frames passed to `next` (manual
@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from common import bandits
+from common.curricula import bandits
 
 NAMES = ("target", "manual", "online", "window", "sampling", "naive", "uniform")
 ORDERINGS = ("regular", "anti", "random")
@@ -477,5 +477,5 @@ def make_curriculum(
 
 
 def make_curriculum_from_grid(cfg: CurriculumConfig, grid: Any) -> Curriculum:
-    """`make_curriculum` over a grid object with `.ids`, `.target` and `.trajectories` (common.subtasks)."""
+    """`make_curriculum` over a grid object with `.ids`, `.target` and `.trajectories` (common.env.subtasks)."""
     return make_curriculum(cfg, subtasks=grid.ids, target=grid.target, trajectories=grid.trajectories)

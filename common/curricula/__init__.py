@@ -1,0 +1,1 @@
+"""The teacher's curricula (manual schedules and Teacher-Student bandits), transport-free."""

@@ -1,0 +1,1 @@
+"""What crosses the network: message schemas (msgpack), key expressions and the zenoh transport."""
