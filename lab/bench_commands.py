@@ -1,0 +1,159 @@
+"""`tscl bench ...`: the benchmarks that print figures (each module renders its own tables)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from common.runtime.cli import CliError, ConfigOpt, as_str
+
+bench_app = typer.Typer(help="Benchmarks that print figures.", no_args_is_help=True, rich_markup_mode=None)
+
+
+@bench_app.command("env")
+def bench_env(
+    steps: Annotated[int, typer.Option(help="Steps per run and env.")] = 20_000,
+    runs: Annotated[int, typer.Option(help="Runs per env; the median is reported.")] = 5,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of resets and random actions.")] = 0,
+) -> None:
+    """Steps/s (random actions, resets included) per spatial level vs MiniGrid-MultiRoom-N4-S5-v1."""
+    with CliError():
+        if steps < 100 or runs < 1:
+            raise ValueError(f"--steps must be >= 100 and --runs >= 1, got {steps} and {runs}")
+    from lab import bench_env as bench
+    from lab import report
+
+    report.show(bench.tables(bench.bench_env(steps=steps, runs=runs, seed=seed), steps=steps, runs=runs))
+
+
+@bench_app.command("teacher")
+def bench_teacher(
+    curriculum: Annotated[Optional[list[str]], typer.Option("--curriculum", help="Curriculum to measure (repeatable; default online and sampling).")] = None,
+    episodes: Annotated[int, typer.Option(help="Episodes per throughput repeat.")] = 2000,
+    delay_episodes: Annotated[int, typer.Option(help="Episodes per delay repeat, sent one at a time.")] = 500,
+    repeats: Annotated[int, typer.Option(help="Repeats of each measurement.")] = 5,
+    window: Annotated[int, typer.Option(help="Throughput: most episodes awaiting their decision at once.")] = 64,
+    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON line per curriculum instead of a table.")] = False,
+) -> None:
+    """Teacher decisions/s and episode-to-decision delay over zenoh (a router here, the teacher as a process)."""
+    from lab import bench_teacher as bench
+    from lab import report
+
+    with CliError():
+        cfg = bench.BenchTeacherConfig(curricula=tuple(curriculum or ("online", "sampling")), episodes=episodes,
+                                       delay_episodes=delay_episodes, repeats=repeats, window=window)
+    results = bench.run(cfg)
+    if json_out:
+        typer.echo(report.json_lines(results))
+    else:
+        report.show(bench.tables(results, cfg))
+
+
+@bench_app.command("learner")
+def bench_learner(
+    subtask: Annotated[str, typer.Option(help="Subtask the recorded rollouts come from.")] = "M1S1",
+    frames: Annotated[int, typer.Option(help="Frames the learner trains on per repeat.")] = 100_000,
+    repeats: Annotated[int, typer.Option(help="Repeats per mode; medians are shown.")] = 3,
+    envs: Annotated[int, typer.Option(help="Environments per recorded rollout (a round's batch: workers x envs).")] = 16,
+    frames_per_env: Annotated[int, typer.Option(help="Steps per environment in a recorded rollout.")] = 5,
+    mode: Annotated[Optional[list[str]], typer.Option("--mode", help="sync, pipelined or async (repeatable; default all).")] = None,
+) -> None:
+    """The learner's maximum consumption rate, fed pre-recorded trajectories over zenoh (no workers)."""
+    from lab import bench_learner as bench
+    from lab import report
+
+    with CliError():
+        cfg = bench.BenchLearnerConfig(subtask=subtask, frames=frames, repeats=repeats, envs=envs,
+                                       frames_per_env=frames_per_env, **({"modes": tuple(mode)} if mode else {}))
+    load = report.Load()
+    results = bench.run(cfg)
+    report.show(bench.tables(results, cfg, load.text()))
+
+
+@bench_app.command("worker")
+def bench_worker(
+    subtask: Annotated[str, typer.Option(help="Subtask the worker collects on.")] = "M1S1",
+    envs: Annotated[int, typer.Option(help="Environments in the worker and in the in-process peer.")] = 16,
+    frames_per_env: Annotated[int, typer.Option(help="Steps per environment in a rollout.")] = 5,
+    frames: Annotated[int, typer.Option(help="Frames per repeat.")] = 50_000,
+    repeats: Annotated[int, typer.Option(help="Repeats of the worker and the peer, alternating; medians are shown.")] = 3,
+    tcp: Annotated[bool, typer.Option("--tcp", help="Also measure the worker with zenoh's shared memory off, every payload through TCP (a worker on another host).")] = False,
+    json_out: Annotated[bool, typer.Option("--json", help="Print the figures as one JSON line instead of tables.")] = False,
+) -> None:
+    """A worker's CPU per frame and its split (collection, messages, zenoh), vs the same collection in one process."""
+    from lab import bench_worker as bench
+    from lab import report
+
+    with CliError():
+        cfg = bench.BenchWorkerConfig(subtask=subtask, envs=envs, frames_per_env=frames_per_env, frames=frames,
+                                      repeats=repeats, tcp=tcp)
+    load = report.Load()
+    results = bench.run(cfg)
+    if json_out:
+        typer.echo(report.json_lines([{"load": load.text(), **results}]))
+    else:
+        report.show(*bench.tables(results, cfg, load.text()))
+
+
+@bench_app.command("train")
+def bench_train(
+    subtask: Annotated[str, typer.Option(help="Subtask every system trains on.")] = "M1S1",
+    frames: Annotated[int, typer.Option(help="Frames each system trains on per repeat.")] = 100_000,
+    repeats: Annotated[int, typer.Option(help="Repeats of each system, interleaved; medians are shown.")] = 3,
+    system: Annotated[Optional[list[str]], typer.Option("--system", help="up-<sync|pipelined|async>-<workers>[x<envs per worker>], local or torch-ac (repeatable; default all).")] = None,
+    envs: Annotated[int, typer.Option(help="Environments per worker and in the local reference.")] = 16,
+    torch_ac_procs: Annotated[int, typer.Option(help="torch-ac's env processes.")] = 16,
+    threads: Annotated[int, typer.Option(help="torch threads of every training and acting process.")] = 1,
+    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON line per system instead of a table.")] = False,
+) -> None:
+    """Training frames/s and peak RSS: tscl up (sync/async, 1 and 2 workers), the local reference and torch-ac."""
+    from lab import bench_train as bench
+    from lab import report
+
+    with CliError():
+        cfg = bench.BenchTrainConfig(subtask=subtask, frames=frames, repeats=repeats, envs=envs, threads=threads,
+                                     torch_ac_procs=torch_ac_procs, systems=tuple(system or bench.default_systems()))
+    load = report.Load()
+    results = bench.run(cfg, on_result=lambda s, r, fps: typer.echo(f"{s} repeat {r + 1}: {fps:,.0f} frames/s", err=True))
+    if json_out:
+        typer.echo(report.json_lines(bench.json_rows(results)))
+    else:
+        report.show(*bench.tables(results, cfg, load.text()))
+
+
+@bench_app.command("learn")
+def bench_learn(
+    task: Annotated[Optional[list[str]], typer.Option("--task", help="SUBTASK:THRESHOLDS, success on held-out seeds (repeatable; default M1S1:0.5,0.8 and M2S1:0.5).")] = None,
+    system: Annotated[Optional[list[str]], typer.Option("--system", help="up or torch-ac (repeatable; default both).")] = None,
+    seeds: Annotated[int, typer.Option(help="Seeds per system and task; medians are shown.")] = 2,
+    eval_every: Annotated[int, typer.Option(help="Frames between evaluated snapshots.")] = 50_000,
+    episodes: Annotated[int, typer.Option(help="Held-out episodes per evaluation (sampled policy).")] = 200,
+    max_frames: Annotated[int, typer.Option(help="Frames after which a run stops, threshold or not.")] = 2_000_000,
+    config: ConfigOpt = None,
+    out: Annotated[Optional[Path], typer.Option("--out", help="Also append every run as a JSON line to this file.")] = None,
+) -> None:
+    """Frames and seconds until held-out success passes each threshold: tscl up against torch-ac's A2C."""
+    from lab import bench_learn as bench
+    from lab import report
+    from services import settings
+
+    with CliError():
+        settings.check_config(config)
+        cfg = bench.BenchLearnConfig(tasks=tuple(task or bench.BenchLearnConfig.tasks),
+                                     systems=tuple(system or bench.BenchLearnConfig.systems), seeds=seeds,
+                                     eval_every=eval_every, episodes=episodes, max_frames=max_frames, config=as_str(config))
+        if out is not None:  # opened now: a path it cannot append to fails before the first run, not after it
+            open(out, "a").close()
+    load = report.Load()
+
+    def log(r) -> None:
+        typer.echo(f"{r.system} {r.subtask} seed {r.seed}: {bench.reached_text(r.reached)}; {r.fps:,.0f} frames/s, "
+                   f"{r.cpu_per_kframe:.2f} CPU-s per 1K frames", err=True)
+        if out is not None:
+            with open(out, "a") as f:
+                f.write(report.json_lines([bench.record(r)]) + "\n")
+
+    rows = bench.summarise([bench.record(r) for r in bench.run(cfg, log)])
+    report.show(bench.tables(rows, cfg, load.text()))

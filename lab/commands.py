@@ -1,0 +1,187 @@
+"""The experiment commands of `tscl`: experiment, plan, findings, plot, progress and sweep."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from common.runtime.cli import CliError, ConfigOpt, ModeOpt, as_str
+
+lab_app = typer.Typer()
+"""Its commands are top-level commands of `tscl` (cli.py adds them)."""
+
+
+@lab_app.command()
+def experiment(
+    suite: Annotated[list[str], typer.Argument(metavar="SUITE[=SEEDS]", help="trajectory, pacing, ordering or teacher (paper figs. 4-7), or SUITE=SEEDS; several run one after the other.")],
+    out: Annotated[Path, typer.Option("--out", help="Folder of the suites; runs go to OUT/SUITE/CONDITION-sSEED/.")] = Path("experiments"),
+    scale: Annotated[float, typer.Option("--scale", help="Multiplies every frame count (budget 5M, pacing, teacher frames).")] = 1.0,
+    seeds: Annotated[int, typer.Option("--seeds", help="Seeds per condition (of each SUITE given without =SEEDS).")] = 3,
+    first_seed: Annotated[int, typer.Option("--first-seed", min=0, help="First seed (add seeds to a finished suite).")] = 0,
+    jobs: Annotated[int, typer.Option("--jobs", help="Runs side by side, each a tscl up with its own router port.")] = 1,
+    only: Annotated[Optional[list[str]], typer.Option("--only", help="Run only this condition (repeatable), e.g. baseline, B.")] = None,
+    workers: Annotated[Optional[int], typer.Option("--workers", help="Worker processes per run.")] = None,
+    envs_per_worker: Annotated[Optional[int], typer.Option("--envs-per-worker", help="Environments per worker.")] = None,
+    mode: ModeOpt = None,
+    eval_episodes: Annotated[Optional[int], typer.Option("--eval-episodes", help="Episodes per evaluation and policy.")] = None,
+    final_episodes: Annotated[int, typer.Option("--final-episodes", help="Episodes per subtask and policy on each run's final checkpoint (0: none).")] = 500,
+    plot: Annotated[bool, typer.Option("--plot/--no-plot", help="Plot the suite when every run is done.")] = True,
+    reuse: Annotated[bool, typer.Option("--reuse/--no-reuse", help="Copy a finished identical run of another suite in OUT (the baseline, manual B) instead of training it again.")] = True,
+    config: ConfigOpt = None,
+    within: Annotated[Optional[float], typer.Option("--within", metavar="HOURS", help="Time box: start a run only if it is expected to finish within HOURS of now (at the frames/s measured so far, or else of the last runs finished in OUT), then exit; run again to go on.")] = None,
+):
+    """Run the paper's comparisons over seeds, one suite after the other (resumable: run it again to continue), and plot each."""
+    from lab import experiment as experiment_service
+    from lab import progress as progress_lab
+    from lab import suites as suites_lab
+    from services import settings
+
+    with CliError():
+        settings.check_config(config)
+        cfgs = [experiment_service.ExperimentConfig(
+            suite=name, out=str(out), scale=scale, seeds=n, first_seed=first_seed, jobs=jobs, only=tuple(only or ()),
+            workers=workers, envs_per_worker=envs_per_worker, mode=mode, eval_episodes=eval_episodes,
+            final_episodes=final_episodes, config=as_str(config), plot=plot, reuse=reuse)
+            for name, n in suites_lab.parse_suites(suite, default_seeds=seeds)]
+        # Until this command has measured a rate, the last runs finished in OUT say what one takes.
+        pace = experiment_service.Pace(within, prior=progress_lab.finished_run_rates(out) if within else ())
+    with CliError():
+        raise typer.Exit(experiment_service.main(cfgs, pace))
+
+
+@lab_app.command("plan")
+def plan_cmd(
+    suite: Annotated[str, typer.Argument(help="trajectory, pacing, ordering or teacher.")],
+    out: Annotated[Path, typer.Option("--out", help="Folder of the suites; the plan goes to OUT/SUITE/analysis_plan.json.")] = Path("experiments"),
+    scale: Annotated[float, typer.Option("--scale", help="The suite's --scale (it names the pacing conditions).")] = 1.0,
+    seeds: Annotated[int, typer.Option("--seeds", min=1, help="Seeds 0 .. SEEDS-1 are analysed.")] = 5,
+    eval_episodes: Annotated[int, typer.Option("--eval-episodes", min=1, help="Episodes per evaluation point of the runs still to train.")] = 200,
+    final_episodes: Annotated[int, typer.Option("--final-episodes", min=0, help="Episodes per subtask and policy on final checkpoints.")] = 500,
+    retrospective: Annotated[bool, typer.Option("--retrospective", help="The plan is written after its data: say so in it.")] = False,
+    replace: Annotated[bool, typer.Option("--replace", help="Overwrite a plan under which no run has finished yet.")] = False,
+) -> None:
+    """Write a suite's analysis plan (metrics, tests, margin, Holm families, seeds) before its runs; tscl experiment then follows it."""
+    from lab import analysis_plan
+    from lab import experiment as experiment_lab
+    from lab import suites as suites_lab
+
+    with CliError():
+        specs = suites_lab.plan(suite, scale=scale, seeds=seeds)
+        names = [c.name for c in suites_lab.conditions(suite, scale)]
+        suite_dir = out / suite
+        seen = tuple(s.id for s in specs if experiment_lab.finished(suite_dir / s.id, s.frames))
+        written = analysis_plan.default_plan(suite, names, list(range(seeds)), episodes_per_point=eval_episodes,
+                                             final_episodes=final_episodes,
+                                             status="retrospective" if retrospective else "prospective", seen_before=seen)
+        path = analysis_plan.write_plan(suite_dir, written, replace=replace)
+    typer.echo(f"wrote {path} ({written.status}; {len(written.tests)} tests on {written.primary}, margin ±{written.margin}; "
+               f"{len(seen)} runs already finished{': ' + ', '.join(seen) if seen else ''})")
+
+
+@lab_app.command()
+def sweep(
+    file: Annotated[Path, typer.Argument(help="Sweep file: [sweep] options, [base.TABLE] and [settings.NAME.TABLE] (see lab/sweeps/).")],
+    out: Annotated[Path, typer.Option("--out", help="Folder of runs.jsonl, table.md, sweep.png, curves.md, curves.png and the settings' configs.")] = Path("results/sweep"),
+    only: Annotated[Optional[list[str]], typer.Option("--only", help="Settings to run (repeatable; default all).")] = None,
+    seed: Annotated[Optional[list[int]], typer.Option("--seed", help="Seeds to run (repeatable; default 0 .. [sweep] seeds - 1).")] = None,
+    within: Annotated[Optional[float], typer.Option("--within", help="Hours: a run that would end past them (its setting's pace so far says, or the slowest setting's for one not run yet) is left for the next command, exit status 1.")] = None,
+) -> None:
+    """Settings of tscl up compared by frames and seconds to held-out success (resumable: run it again to go on)."""
+    import signal
+    import sys
+
+    from lab import sweep as sweep_lab
+
+    with CliError():
+        sweep_lab.load_sweep(file)
+    # SIGTERM unwinds like Ctrl-C, so the run in progress stops its processes (it is measured again next time).
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    with CliError():
+        left = sweep_lab.run(file, out, only=tuple(only or ()), seeds=tuple(seed or ()), within=within,
+                             log=lambda text: typer.echo(text, err=True))
+    if (out / "table.md").exists():
+        typer.echo((out / "table.md").read_text())
+    raise typer.Exit(1 if left else 0)
+
+
+@lab_app.command()
+def progress(
+    out: Annotated[Path, typer.Argument(help="The --out folder of the suites.")],
+    suite: Annotated[list[str], typer.Option("--suite", help="SUITE=SEEDS, repeatable, in the order they run (e.g. trajectory=5).")],
+    scale: Annotated[float, typer.Option("--scale", help="The suites' --scale.")] = 1.0,
+    hours: Annotated[float, typer.Option("--hours", help="Throughput over the training of the last HOURS.")] = 24.0,
+    final_episodes: Annotated[int, typer.Option("--final-episodes", help="The suites' --final-episodes.")] = 500,
+    json_out: Annotated[bool, typer.Option("--json", help="One JSON object instead of text.")] = False,
+) -> None:
+    """How far a campaign of tscl experiment suites is: runs finished, frames to go, throughput and time left."""
+    import dataclasses
+    import json
+
+    from lab import progress as progress_lab
+    from lab import suites as suites_lab
+
+    with CliError():
+        suites = suites_lab.parse_suites(suite)
+        if not out.is_dir():
+            raise FileNotFoundError(f"no such folder {out}")
+        if not hours > 0:
+            raise ValueError(f"--hours must be > 0, got {hours}")
+        rows = progress_lab.suite_progress(out, suites, scale, final_episodes)
+        rate = progress_lab.throughput(out, hours)
+    left = sum(r.frames_total - r.frames_done for r in rows)
+    eta_h = left / rate["fps"] / 3600 if rate["fps"] else None
+    if json_out:
+        typer.echo(json.dumps({"suites": [dataclasses.asdict(r) for r in rows], "throughput": rate,
+                               "frames_left": left, "hours_left": eta_h}))
+        return
+    for r in rows:
+        shared = f", {r.shared} shared with an earlier suite" if r.shared else ""
+        typer.echo(f"{r.suite} ({r.seeds} seed{'s' * (r.seeds != 1)}): {r.finished} of {r.runs} runs finished ({r.final_evaluated} finally "
+                   f"evaluated{shared}), {r.running} under way; {r.frames_done / 1e6:.1f}M of {r.frames_total / 1e6:.1f}M "
+                   f"frames trained")
+    typer.echo(f"all: {sum(r.frames_done for r in rows) / 1e6:.1f}M of {sum(r.frames_total for r in rows) / 1e6:.1f}M "
+               f"frames trained, {left / 1e6:.1f}M to go")
+    typer.echo(f"throughput: {rate['fps']:,.0f} frames/s over {rate['training_s'] / 3600:.2f} h of training in the last "
+               f"{hours:g} h ({rate['frames'] / 1e6:.1f}M frames)" +
+               (f"; at that rate {eta_h:.1f} h to go" if eta_h is not None else ""))
+
+
+@lab_app.command()
+def findings(
+    folder: Annotated[Path, typer.Argument(help="A folder written by tscl experiment (its suites, each with analysis_plan.json).")],
+) -> None:
+    """Every suite's verdicts as its analysis plan says, one table (also written to FOLDER/findings.md)."""
+    from lab import plots
+
+    with CliError():
+        if not folder.is_dir():
+            raise FileNotFoundError(f"no such folder {folder}")
+        if not plots.suite_dirs(folder):
+            raise FileNotFoundError(f"no suite.json in {folder} or its subfolders: run tscl experiment first")
+        table = plots.findings_summary(folder)
+    (folder / "findings.md").write_text(table)
+    typer.echo(table)
+
+
+@lab_app.command()
+def plot(
+    folder: Annotated[Path, typer.Argument(help="A folder written by tscl experiment (or one suite folder in it).")],
+    policy: Annotated[str, typer.Option("--policy", help="Policy of the segments figure and the table: sampled (or sample) or greedy.")] = "sampled",
+):
+    """Learning curves like the paper's figs. 4-7 and a results table (markdown) for each suite in FOLDER."""
+    from lab import plots
+
+    with CliError():
+        policy = {"sample": "sampled"}.get(policy, policy)  # the spelling of `tscl evaluate`
+        if policy not in ("sampled", "greedy"):
+            raise ValueError(f"--policy must be sampled or greedy, got {policy!r}")
+        if not folder.is_dir():
+            raise FileNotFoundError(f"no such folder {folder}")
+        found = plots.suite_dirs(folder)
+        if not found:
+            raise FileNotFoundError(f"no suite.json in {folder} or its subfolders: run tscl experiment first")
+    for suite_dir in found:
+        for path in plots.plot_suite(suite_dir, policy):
+            typer.echo(f"wrote {path}")
