@@ -118,18 +118,17 @@ class LiveSet:
             return set(self._ids)
 
 
-def run(cfg: LearnerConfig, stop: threading.Event) -> int:
-    """Train until `stop` is set or `max_frames` is reached; returns the final version."""
+def restore(cfg: LearnerConfig, run_dir: Path):
+    """A Trainer at the run folder's checkpoint with `resume` (else fresh), its versions and frames
+    never behind what the metrics log has already published."""
     from common.agent.training import Trainer
-    from common.runtime.checkpoint import DiskFaults, remove_stale_temps
+    from common.runtime.checkpoint import remove_stale_temps
+    from common.runtime.runlog import last_row
 
-    run_dir = Path(cfg.run_dir)
     trainer = Trainer(cfg.model, cfg.a2c, seed=cfg.seed, device=cfg.device)
     ckpt = run_dir / run_folder.CHECKPOINT
     for path in (ckpt, run_dir / run_folder.SNAPSHOTS / "*"):
         remove_stale_temps(path)  # left by a kill mid-save: this process is their only writer
-    from common.runtime.runlog import RunLog, last_row
-
     if cfg.resume and ckpt.exists():
         trainer.load(ckpt)
         log.info("resumed from %s at version %d, %d frames", ckpt, trainer.version, trainer.frames)
@@ -142,51 +141,79 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
             trainer.version, trainer.frames = int(last["version"]), max(trainer.frames, int(last["frames"]))
     elif cfg.resume:
         log.info("no checkpoint in %s: starting fresh", run_dir)
+    return trainer
 
+
+class Report:
+    """The learner's counters, its metrics rows and messages, and when it last reported."""
+
+    IDLE_S = 2.0
+
+    def __init__(self, trainer, rounds: Rounds, inbox: Inbox, rejections: Rejections, faults, publisher):
+        self.trainer, self.rounds, self.inbox, self.rejections, self.faults = trainer, rounds, inbox, rejections, faults
+        self.publisher = publisher
+        self.skipped_nonfinite = 0
+        self.last = time.monotonic()
+        self._t, self._frames = self.last, trainer.frames
+
+    def counters(self) -> dict[str, float]:
+        return {"counts/dropped_stale": self.rounds.dropped_stale,
+                "counts/dropped_inbox": self.inbox.dropped + self.inbox.oversized,
+                "counts/rejected": self.rejections.total, "counts/skipped_nonfinite": self.skipped_nonfinite,
+                "counts/save_errors": self.faults.count}
+
+    def idle(self) -> bool:
+        return time.monotonic() - self.last >= self.IDLE_S
+
+    def row(self, batch: list[messages.Trajectory], lag: float, stats: dict) -> dict:
+        """The metrics row of the update just made on `batch`."""
+        now, t = time.monotonic(), self.trainer
+        row = {"version": t.version, "frames": t.frames, "time": time.time(),
+               "charts/fps": (t.frames - self._frames) / max(now - self._t, 1e-9),
+               "charts/policy_lag": lag, "charts/workers": len(batch), **self.counters(), **stats}
+        self._t, self._frames = now, t.frames
+        return row
+
+    def publish(self, values: dict[str, float]) -> None:
+        self.last = time.monotonic()
+        self.publisher.put(messages.encode(messages.Metrics(
+            source="learner", version=self.trainer.version, frames=self.trainer.frames, time=time.time(),
+            values={k: float(v) for k, v in values.items()})))
+
+
+def run(cfg: LearnerConfig, stop: threading.Event) -> int:
+    """Train until `stop` is set or `max_frames` is reached; returns the final version."""
+    from common.runtime.checkpoint import DiskFaults
+    from common.runtime.runlog import RunLog
+
+    run_dir = Path(cfg.run_dir)
+    trainer = restore(cfg, run_dir)
     # A full or read-only disk costs checkpoints and rows (logged, counted, retried), never the run.
     faults = DiskFaults(log)
     runlog = RunLog(run_dir, run_folder.LEARNER_METRICS, METRIC_COLUMNS, faults, tensorboard=cfg.tensorboard)
-    rejections = Rejections(log)
-    inbox = Inbox(cfg.inbox_capacity, cfg.max_message_bytes)
-    live = LiveSet()
+    rejections, inbox, live = Rejections(log), Inbox(cfg.inbox_capacity, cfg.max_message_bytes), LiveSet()
+    check = RolloutCheck(cfg.model)
+    rounds = Rounds(cfg.mode, max_policy_lag=cfg.max_policy_lag, max_rollouts=cfg.max_rollouts_per_update,
+                    round_timeout_s=cfg.round_timeout_s)
     latest = {"payload": messages.encode(trainer.weights(cfg.mode))}
-    counts = {"skipped_nonfinite": 0}
 
     with open_session(cfg.zenoh) as session:
         weights_pub = reliable_publisher(session, topics.weights(cfg.run))
-        metrics_pub = session.declare_publisher(topics.metrics(cfg.run, "learner"))
+        report = Report(trainer, rounds, inbox, rejections, faults, session.declare_publisher(topics.metrics(cfg.run, "learner")))
         session.declare_subscriber(topics.trajectories(cfg.run), inbox)
         session.liveliness().declare_subscriber(topics.alive(cfg.run, "worker"), live, history=True)
         session.declare_queryable(topics.weights(cfg.run), lambda q: q.reply(q.key_expr, latest["payload"]))
         token = session.liveliness().declare_token(topics.alive(cfg.run, "learner", "learner"))
-
-        check = RolloutCheck(cfg.model)
-
-        reported = [time.monotonic()]
-
-        def counters() -> dict[str, float]:
-            return {"counts/dropped_stale": rounds.dropped_stale, "counts/dropped_inbox": inbox.dropped + inbox.oversized,
-                    "counts/rejected": rejections.total, "counts/skipped_nonfinite": counts["skipped_nonfinite"],
-                    "counts/save_errors": faults.count}
-
-        def publish_metrics(values: dict[str, float]) -> None:
-            reported[0] = time.monotonic()
-            metrics_pub.put(messages.encode(messages.Metrics(
-                source="learner", version=trainer.version, frames=trainer.frames, time=time.time(),
-                values={k: float(v) for k, v in values.items()})))
-
-        rounds = Rounds(cfg.mode, max_policy_lag=cfg.max_policy_lag, max_rollouts=cfg.max_rollouts_per_update,
-                        round_timeout_s=cfg.round_timeout_s)
 
         def next_batch() -> list[messages.Trajectory]:
             """Block until there is something to train on (or stop), by the mode's rules (services.rounds)."""
             rounds.start(trainer.version)
             while not stop.is_set():
                 item = inbox.get(timeout=0.1)
-                if time.monotonic() - reported[0] >= 2.0:
-                    # Idle for 2 s: show the counters, and broadcast the weights again, since a
-                    # worker that missed the last ones only sends rollouts this learner drops as stale.
-                    publish_metrics(counters())
+                if report.idle():
+                    # Show the counters, and broadcast the weights again, since a worker that
+                    # missed the last ones only sends rollouts this learner drops as stale.
+                    report.publish(report.counters())
                     weights_pub.put(latest["payload"])
                 msg = None if item is None else decode_or_count(item[1], item[0], messages.Trajectory, rejections, check)
                 batch = (msg is not None and rounds.offer(msg, len(inbox) == 0)) or rounds.poll(live.snapshot())
@@ -198,8 +225,7 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
 
         weights_pub.put(latest["payload"])
         log.info("learner up (%s mode) at version %d", cfg.mode, trainer.version)
-        t_last, frames_last = time.monotonic(), trainer.frames
-        frames_last_snapshot = trainer.frames
+        last_snapshot = trainer.frames
         try:
             while not stop.is_set() and not (cfg.max_frames and trainer.frames >= cfg.max_frames):
                 batch = next_batch()
@@ -209,29 +235,23 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
                 try:
                     stats = trainer.train([m.rollout() for m in batch], vtrace=cfg.mode != "sync")
                 except FloatingPointError as exc:
-                    counts["skipped_nonfinite"] += 1
+                    report.skipped_nonfinite += 1
                     log.error("update skipped, weights unchanged: %s", exc)
                     continue
-                now = time.monotonic()
-                row = {
-                    "version": trainer.version, "frames": trainer.frames, "time": time.time(),
-                    "charts/fps": (trainer.frames - frames_last) / max(now - t_last, 1e-9),
-                    "charts/policy_lag": lag, "charts/workers": len(batch), **counters(), **stats,
-                }
-                t_last, frames_last = now, trainer.frames
+                row = report.row(batch, lag, stats)
                 # The row first: a restart continues from the log's last version and frames, so weights
                 # published before their row and then lost to a kill would make both go back on the wire.
                 runlog.write(trainer.frames, row)
                 latest["payload"] = messages.encode(trainer.weights(cfg.mode))
                 weights_pub.put(latest["payload"])
-                publish_metrics({k: v for k, v in row.items() if "/" in k})
+                report.publish({k: v for k, v in row.items() if "/" in k})
                 if trainer.updates % cfg.checkpoint_every == 0:
-                    faults.attempt(ckpt, trainer.save, run_dir)
-                if cfg.snapshot_every and trainer.frames // cfg.snapshot_every > frames_last_snapshot // cfg.snapshot_every:
+                    faults.attempt(run_dir / run_folder.CHECKPOINT, trainer.save, run_dir)
+                if cfg.snapshot_every and trainer.frames // cfg.snapshot_every > last_snapshot // cfg.snapshot_every:
                     if faults.attempt(run_dir / run_folder.SNAPSHOTS, trainer.snapshot, run_dir):
-                        frames_last_snapshot = trainer.frames
+                        last_snapshot = trainer.frames
         finally:
-            faults.attempt(ckpt, trainer.save, run_dir)
+            faults.attempt(run_dir / run_folder.CHECKPOINT, trainer.save, run_dir)
             runlog.close()
             token.undeclare()
             log.info("learner stopped at version %d, %d frames", trainer.version, trainer.frames)
