@@ -36,6 +36,7 @@ def experiment(
     from lab import experiment as experiment_service
     from lab import progress as progress_lab
     from lab import suites as suites_lab
+    from lab.time_box import Pace
     from services import settings
 
     with CliError():
@@ -46,7 +47,7 @@ def experiment(
             final_episodes=final_episodes, config=as_str(config), plot=plot, reuse=reuse)
             for name, n in suites_lab.parse_suites(suite, default_seeds=seeds)]
         # Until this command has measured a rate, the last runs finished in OUT say what one takes.
-        pace = experiment_service.Pace(within, prior=progress_lab.finished_run_rates(out) if within else ())
+        pace = Pace(within, prior=progress_lab.finished_run_rates(out) if within else ())
     with CliError():
         raise typer.Exit(experiment_service.main(cfgs, pace))
 
@@ -63,15 +64,14 @@ def plan_cmd(
     replace: Annotated[bool, typer.Option("--replace", help="Overwrite a plan under which no run has finished yet.")] = False,
 ) -> None:
     """Write a suite's analysis plan (metrics, tests, margin, Holm families, seeds) before its runs; tscl experiment then follows it."""
-    from lab import analysis_plan
-    from lab import experiment as experiment_lab
+    from lab import analysis_plan, run_state
     from lab import suites as suites_lab
 
     with CliError():
         specs = suites_lab.plan(suite, scale=scale, seeds=seeds)
         names = [c.name for c in suites_lab.conditions(suite, scale)]
         suite_dir = out / suite
-        seen = tuple(s.id for s in specs if experiment_lab.finished(suite_dir / s.id, s.frames))
+        seen = tuple(s.id for s in specs if run_state.finished(suite_dir / s.id, s.frames))
         written = analysis_plan.default_plan(suite, names, list(range(seeds)), episodes_per_point=eval_episodes,
                                              final_episodes=final_episodes,
                                              status="retrospective" if retrospective else "prospective", seen_before=seen)

@@ -39,12 +39,12 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable
 
 from common.runtime import run_folder
-from common.runtime.runlog import whole_lines
 from lab import analysis_plan
+from lab.run_state import clear_attempt, final_evaluated, finished, frames_so_far
 from lab.suites import SUITES, RunSpec, conditions, plan
+from lab.time_box import Pace
 
 log = logging.getLogger("tscl.experiment")
 
@@ -115,35 +115,6 @@ class ExperimentConfig:
                 "eval_episodes": self.eval_episodes, "config_sha256": config}
 
 
-def finished(run_dir: Path, budget: int) -> bool:
-    """A run is done when tscl up wrote its summary.json, the learner reached the budget and
-    the budget's evaluation is in eval.csv.
-
-    The frames come from the summary, or from the learner's metrics where the summary saw none
-    (a run stopped after the learner finished but before the summary: the resumed learner has
-    nothing left to train and publishes no metrics). A run whose last evaluations were cut
-    short is resumed like any other: the evaluator takes them from eval_pending/.
-    """
-    from services.evaluator import last_evaluated
-
-    try:
-        frames = json.loads((run_dir / run_folder.SUMMARY).read_text()).get("frames", 0)
-    except (OSError, ValueError, AttributeError):
-        return False
-    return (frames >= budget or frames_so_far(run_dir) >= budget) and (last_evaluated(run_dir) or 0) >= budget
-
-
-def final_evaluated(run_dir: Path, episodes: int) -> bool:
-    """final_eval.json holds every subtask and policy on `episodes` episodes (or none are wanted)."""
-    if episodes == 0:
-        return True
-    try:
-        results = json.loads((run_dir / run_folder.FINAL_EVAL).read_text())["results"]
-        return all(r["episodes"] == episodes for by_policy in results.values() for r in by_policy.values())
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
-        return False
-
-
 def final_args(run_dir: Path, cfg: ExperimentConfig) -> list[str]:
     """The `tscl evaluate` command line of a run's final checkpoint."""
     args = ["evaluate", str(run_dir / run_folder.CHECKPOINT), "--subtask", "all", "--episodes", str(cfg.final_episodes),
@@ -178,18 +149,6 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def frames_so_far(run_dir: Path) -> int:
-    """Learner frames from the last line of the learner's rows (0 if none yet)."""
-    path = run_dir / run_folder.jsonl(run_folder.LEARNER_METRICS)
-    try:
-        with path.open("rb") as f:
-            f.seek(max(0, path.stat().st_size - 4096))
-            lines = whole_lines(f.read())
-        return int(json.loads(lines[-1])["frames"]) if lines else 0
-    except (OSError, ValueError, KeyError, IndexError):
-        return 0
 
 
 def run_record(spec: RunSpec, options: dict) -> dict:
@@ -283,82 +242,6 @@ def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> dict[str, dic
         "runs": sorted(runs.values(), key=lambda r: (r["seed"], [c.name for c in conds].index(r["condition"]))),
     }, indent=1))
     return records
-
-
-KEPT_ON_RESTART = (run_folder.EXPERIMENT, run_folder.UP_LOG, run_folder.RUN_CONFIG)
-"""What a run started afresh keeps of its folder: what it is, and the log of every attempt."""
-
-
-def clear_attempt(run_dir: Path) -> bool:
-    """Remove what an earlier attempt of a run left (rows, decisions, teacher state, summary,
-    pending weights, events), so that a run started afresh (it has no checkpoint to resume:
-    killed before its first one, or a clone without checkpoints) does not append to another
-    attempt's files; True if there was anything."""
-    stale = [p for p in run_dir.iterdir() if p.name not in KEPT_ON_RESTART]
-    for path in stale:
-        if path.is_dir():
-            shutil.rmtree(path)
-        else:
-            path.unlink()
-    return bool(stale)
-
-
-class Pace:
-    """A command's time box: measures each run's frames/s (wall clock, start-up included) and
-    tells whether a run's frames left fit in the time that remains."""
-
-    MIN_S = 60.0
-    """Seconds a run must have trained before its own rate counts while it is still running."""
-
-    def __init__(self, hours: float | None, clock=time.monotonic, prior: Iterable[float] = ()):
-        if hours is not None and not hours > 0:
-            raise ValueError(f"--within must be > 0 hours, got {hours}")
-        self.clock = clock
-        self.deadline = None if hours is None else clock() + hours * 3600
-        self.prior = list(prior)  # frames/s of runs finished before this command (another session's)
-        self.done: list[float] = []  # frames/s of the runs trained to their end by this command
-        self.running: dict[str, tuple[float, int]] = {}  # run id -> (start, frames at start)
-        self.held: set[str] = set()  # runs not started for lack of time (logged once each)
-
-    def start(self, rid: str, frames: int) -> None:
-        self.running[rid] = (self.clock(), frames)
-
-    def _rate(self, rid: str, frames: int) -> float | None:
-        t0, f0 = self.running[rid]
-        elapsed = self.clock() - t0
-        return (frames - f0) / elapsed if elapsed > 0 and frames > f0 else None
-
-    def finish(self, rid: str, frames: int) -> None:
-        rate = self._rate(rid, frames)
-        if rate is not None:
-            self.done.append(rate)
-        del self.running[rid]
-
-    def rate(self, frames_now: dict[str, int]) -> float | None:
-        """Median frames/s of the runs this command finished, else of its running ones past MIN_S,
-        else of the prior runs; None with none of them. The lower median: a run that will not finish
-        in the box costs more than one not started."""
-        rates = self.done or [r for rid, frames in frames_now.items()
-                              if self.clock() - self.running[rid][0] >= self.MIN_S
-                              and (r := self._rate(rid, frames)) is not None] or self.prior
-        return sorted(rates)[(len(rates) - 1) // 2] if rates else None
-
-    def fits(self, frames_left: int, frames_now: Callable[[], dict[str, int]]) -> tuple[bool, float | None]:
-        """(whether a run with frames_left to train should start, the seconds it is expected to take),
-        given the running runs' frames so far. With no time box, or no rate known yet, it starts."""
-        if self.deadline is None:
-            return True, None
-        rate = self.rate(frames_now())
-        if rate is None:
-            return True, None
-        seconds = frames_left / rate
-        return self.clock() + seconds <= self.deadline, seconds
-
-    def expectation(self, frames_left: int, seconds: float) -> str:
-        """Why a run was started: the time it should take and what is left of the box."""
-        rate = f" at {frames_left / seconds:,.0f} frames/s" if seconds > 0 else ""
-        return (f": {frames_left:,} frames, about {seconds / 60:.0f} min{rate}, "
-                f"{(self.deadline - self.clock()) / 60:.0f} min left in the time box")
 
 
 def training_ahead(active: dict, todo: list, pace: Pace) -> bool:

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from common.runtime import run_folder
 from lab import experiment as ex
+from lab import run_state
 from lab import suites as suites_lab
 
 GAP_S = 60.0
@@ -56,14 +57,14 @@ def suite_progress(out: Path, suites: list[tuple[str, int]], scale: float, final
         for spec in specs:
             run_dir = Path(out) / suite / spec.id
             key = _run_key(spec)
-            is_done = ex.finished(run_dir, spec.frames)
+            is_done = run_state.finished(run_dir, spec.frames)
             finished += is_done
-            evaluated += is_done and ex.final_evaluated(run_dir, final_episodes)
+            evaluated += is_done and run_state.final_evaluated(run_dir, final_episodes)
             if key in seen:
                 shared += 1
                 continue
             seen.add(key)
-            trained = spec.frames if is_done else min(ex.frames_so_far(run_dir), spec.frames)
+            trained = spec.frames if is_done else min(run_state.frames_so_far(run_dir), spec.frames)
             running += 0 < trained < spec.frames
             total += spec.frames
             done += trained
@@ -146,7 +147,7 @@ def finished_run_rates(out: Path, last: int = 4) -> list[float]:
             budget = int(record["frames"])
         except (OSError, ValueError, TypeError, KeyError):
             continue
-        if "copied_from" in record or not ex.finished(run_dir, budget):
+        if "copied_from" in record or not run_state.finished(run_dir, budget):
             continue
         frames, intervals = _training(_rows(path, 0.0))
         if frames:

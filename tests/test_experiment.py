@@ -13,8 +13,9 @@ from typer.testing import CliRunner
 
 from cli import app
 from common.runtime import run_folder
-from lab import analysis_plan, suites
+from lab import analysis_plan, run_state, suites
 from lab import experiment as ex
+from lab.time_box import Pace
 from services import settings
 from tests.conftest import alive, children_of, wait_for
 
@@ -130,20 +131,20 @@ def write_eval_rows(run_dir, frames):
 
 
 def test_a_run_is_finished_when_its_summary_shows_the_budget_and_it_is_evaluated(tmp_path):
-    assert not ex.finished(tmp_path, 100)
+    assert not run_state.finished(tmp_path, 100)
     write_eval_rows(tmp_path, [0, 100])
     (tmp_path / "summary.json").write_text(json.dumps({"frames": 80}))
-    assert not ex.finished(tmp_path, 100)
+    assert not run_state.finished(tmp_path, 100)
     (tmp_path / "summary.json").write_text(json.dumps({"frames": 120}))
-    assert ex.finished(tmp_path, 100)
+    assert run_state.finished(tmp_path, 100)
     (tmp_path / "summary.json").write_text("{cut")
-    assert not ex.finished(tmp_path, 100)
+    assert not run_state.finished(tmp_path, 100)
     # A summary that saw no metrics (the learner had nothing left to train): its metrics file decides.
     (tmp_path / "summary.json").write_text(json.dumps({"frames": 0}))
     (tmp_path / "learner_metrics.jsonl").write_text(json.dumps({"frames": 60}) + "\n" + json.dumps({"frames": 100}) + "\n")
-    assert ex.finished(tmp_path, 100) and not ex.finished(tmp_path, 101)
+    assert run_state.finished(tmp_path, 100) and not run_state.finished(tmp_path, 101)
     write_eval_rows(tmp_path, [0, 60])  # the budget's evaluation is missing
-    assert not ex.finished(tmp_path, 100)
+    assert not run_state.finished(tmp_path, 100)
 
 
 def test_manifest_lists_every_run_and_keeps_earlier_seeds(tmp_path):
@@ -172,13 +173,13 @@ def write_final(run_dir, episodes, subtasks=("M1S1", "M3S3")):
 
 
 def test_a_final_evaluation_counts_only_with_every_result_on_the_episodes_asked(tmp_path):
-    assert not ex.final_evaluated(tmp_path, 500) and ex.final_evaluated(tmp_path, 0)
+    assert not run_state.final_evaluated(tmp_path, 500) and run_state.final_evaluated(tmp_path, 0)
     write_final(tmp_path, 500)
-    assert ex.final_evaluated(tmp_path, 500) and not ex.final_evaluated(tmp_path, 100)
+    assert run_state.final_evaluated(tmp_path, 500) and not run_state.final_evaluated(tmp_path, 100)
     (tmp_path / run_folder.FINAL_EVAL).write_text('{"results": {"M3S3": {"greedy": {"episodes": 500}}, "M1S1": 3}}')
-    assert not ex.final_evaluated(tmp_path, 500)
+    assert not run_state.final_evaluated(tmp_path, 500)
     (tmp_path / run_folder.FINAL_EVAL).write_text("{cut")
-    assert not ex.final_evaluated(tmp_path, 500)
+    assert not run_state.final_evaluated(tmp_path, 500)
 
 
 def test_a_trained_run_without_a_checkpoint_to_evaluate_is_reported_failed(tmp_path, caplog):
@@ -206,8 +207,8 @@ def test_runs_shared_by_suites_are_copied_not_trained_again(tmp_path):
     regular = tmp_path / "ordering" / "regular-s0"
     record = json.loads((regular / "experiment.json").read_text())
     assert record["condition"] == "regular" and record["copied_from"] == "trajectory/B-s0"
-    assert ex.finished(regular, 50_000) and not (regular / "checkpoint.pt").exists()
-    assert ex.finished(tmp_path / "ordering" / "baseline-s0", 50_000)
+    assert run_state.finished(regular, 50_000) and not (regular / "checkpoint.pt").exists()
+    assert run_state.finished(tmp_path / "ordering" / "baseline-s0", 50_000)
     # Re-writing the manifest keeps where the copy came from.
     ex.write_manifest(order, suites.plan("ordering", scale=0.01, seeds=1, only=("regular",)))
     assert json.loads((regular / "experiment.json").read_text())["copied_from"] == "trajectory/B-s0"
@@ -293,7 +294,7 @@ def test_a_tiny_suite_runs_end_to_end_then_is_skipped(procs, tmp_path):
         assert (run / "teacher_decisions.jsonl").stat().st_size > 0
         assert (run / "learner_metrics.csv").exists() and (run / "experiment.json").exists()
         final = json.loads((run / run_folder.FINAL_EVAL).read_text())
-        assert final["frames"] >= budget and len(final["results"]) == 9 and ex.final_evaluated(run, 3) and final["cpu_s"] > 0
+        assert final["frames"] >= budget and len(final["results"]) == 9 and run_state.final_evaluated(run, 3) and final["cpu_s"] > 0
     decisions = [json.loads(line) for line in (suite_dir / "anti-s0" / "teacher_decisions.jsonl").read_text().splitlines()]
     anti = B[::-1] + ["M3S3"]  # B backwards, 500 frames each, then the target
     assert decisions and all(d["subtask"] == anti[min(d["frames"] // 500, 5)] for d in decisions), decisions
@@ -319,13 +320,13 @@ def test_a_run_stopped_then_killed_mid_way_ends_like_an_uncut_one(procs, tmp_pat
     run = tmp_path / "cut" / "trajectory" / "A-s0"
     p = procs.start("experiment", *args, "--out", str(tmp_path / "cut"), name="first")
     for frames, sig in ((4000, signal.SIGTERM), (12_000, signal.SIGKILL)):
-        wait_for(lambda: ex.frames_so_far(run) >= frames or p.poll() is not None, 150, what="some training")
+        wait_for(lambda: run_state.frames_so_far(run) >= frames or p.poll() is not None, 150, what="some training")
         assert p.poll() is None, procs.log(p)
         if sig == signal.SIGTERM:
             assert procs.stop(p, sig, timeout=90) == 1 and "interrupted" in procs.log(p), procs.log(p)
         else:
             procs.stop(p, sig)
-        assert (run / "checkpoint.pt").exists() and not ex.finished(run, 20_000)
+        assert (run / "checkpoint.pt").exists() and not run_state.finished(run, 20_000)
         p = procs.start("experiment", *args, "--out", str(tmp_path / "cut"), name=f"after-{sig.name}")
     assert p.wait(200) == 0, procs.log(p)
     assert uncut.wait(60) == 0, procs.log(uncut)
@@ -358,7 +359,7 @@ def test_the_runs_of_a_killed_experiment_checkpoint_and_stop(procs, tmp_path):
     run = tmp_path / "exp" / "trajectory" / "baseline-s0"
     p = procs.start("experiment", "trajectory", "--out", str(tmp_path / "exp"), *TINY, "--scale", "1",
                     "--only", "baseline", "--no-plot", name="experiment")
-    wait_for(lambda: ex.frames_so_far(run) > 0 or p.poll() is not None, 150, what="training")
+    wait_for(lambda: run_state.frames_so_far(run) > 0 or p.poll() is not None, 150, what="training")
     assert p.poll() is None, procs.log(p)
     (up,) = children_of(p.pid)
     p.send_signal(signal.SIGKILL)
@@ -379,7 +380,7 @@ def test_suites_given_together_run_in_order_and_share_their_runs(procs, tmp_path
     assert log.index("suite ordering:") < log.index("suite trajectory:")
     copied = out / "trajectory" / "baseline-s0"
     assert json.loads((copied / "experiment.json").read_text())["copied_from"] == "ordering/baseline-s0"
-    assert ex.finished(copied, 5000) and ex.final_evaluated(copied, 3) and log.count("started baseline-s0") == 1
+    assert run_state.finished(copied, 5000) and run_state.final_evaluated(copied, 3) and log.count("started baseline-s0") == 1
 
 
 class Clock:
@@ -392,8 +393,8 @@ class Clock:
 
 def test_the_time_box_starts_a_run_only_if_its_frames_fit_at_the_measured_rate():
     clock = Clock()
-    assert ex.Pace(None, clock).fits(10**9, dict) == (True, None)  # no time box
-    pace = ex.Pace(1.0, clock)  # an hour from now
+    assert Pace(None, clock).fits(10**9, dict) == (True, None)  # no time box
+    pace = Pace(1.0, clock)  # an hour from now
     assert pace.fits(10**9, dict) == (True, None)  # no rate measured yet: it starts
     pace.start("a", 0)
     clock.t += 30
@@ -409,12 +410,12 @@ def test_the_time_box_starts_a_run_only_if_its_frames_fit_at_the_measured_rate()
     fits, seconds = pace.fits(left * 2000 + 2000, dict)
     assert not fits and seconds == left + 1
     with pytest.raises(ValueError, match="--within must be > 0 hours"):
-        ex.Pace(-1)
+        Pace(-1)
 
 
 def test_before_it_measures_a_rate_the_time_box_goes_by_the_runs_finished_before():
     clock = Clock()
-    pace = ex.Pace(1.0, clock, prior=[1000, 3000, 2000, 4000])
+    pace = Pace(1.0, clock, prior=[1000, 3000, 2000, 4000])
     assert pace.fits(3600 * 2000, dict) == (True, 3600)  # the lower median of the prior runs
     assert not pace.fits(3600 * 2000 + 2000, dict)[0]
     clock.t += 600  # what the log says when the run starts
@@ -424,11 +425,11 @@ def test_before_it_measures_a_rate_the_time_box_goes_by_the_runs_finished_before
     pace.start("a", 0)
     clock.t += 100
     assert pace.fits(10**6, lambda: {"a": 500_000}) == (True, 200)  # this command's own rate comes first
-    assert ex.Pace(1.0, clock, prior=[]).fits(10**12, dict) == (True, None)
+    assert Pace(1.0, clock, prior=[]).fits(10**12, dict) == (True, None)
 
 
 def test_a_final_evaluation_is_on_idle_cpu_while_runs_train_or_are_about_to_start():
-    pace = ex.Pace(1.0)
+    pace = Pace(1.0)
     assert ex.training_ahead({"a": None}, [], pace)
     # A pair of runs has just ended and the next two start in the loop's next pass: still idle CPU.
     assert ex.training_ahead({}, ["b"], pace)
@@ -448,10 +449,10 @@ def test_a_run_that_would_not_fit_in_the_time_box_is_left_for_the_next_command(p
     assert p.wait(200) == 1, procs.log(p)
     assert "not starting anti-s0" in procs.log(p) and "1 runs left out of the time box (anti-s0)" in procs.log(p)
     suite_dir = out / "ordering"
-    assert ex.finished(suite_dir / "baseline-s0", 5000) and not (suite_dir / "anti-s0" / "up.log").exists()
+    assert run_state.finished(suite_dir / "baseline-s0", 5000) and not (suite_dir / "anti-s0" / "up.log").exists()
     again = procs.start("experiment", *args, name="again")
     assert again.wait(200) == 0, procs.log(again)
-    assert "1 already done" in procs.log(again) and ex.finished(suite_dir / "anti-s0", 5000)
+    assert "1 already done" in procs.log(again) and run_state.finished(suite_dir / "anti-s0", 5000)
 
 
 def test_a_run_started_afresh_does_not_append_to_an_earlier_attempt(tmp_path):
@@ -467,6 +468,6 @@ def test_a_run_started_afresh_does_not_append_to_an_earlier_attempt(tmp_path):
         (run_dir / name / "x").write_bytes(b"x")
     (run_dir / "experiment.json").write_text("{}")
     (run_dir / "up.log").write_text("the first attempt\n")
-    assert ex.clear_attempt(run_dir)
+    assert run_state.clear_attempt(run_dir)
     assert sorted(p.name for p in run_dir.iterdir()) == ["experiment.json", "up.log"]
-    assert not ex.clear_attempt(run_dir)  # nothing left to clear
+    assert not run_state.clear_attempt(run_dir)  # nothing left to clear

@@ -1,0 +1,70 @@
+"""A run folder's state as `tscl experiment` reads it: trained, finally evaluated, how far, and
+what a fresh start of it clears."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+from common.runtime import run_folder
+from common.runtime.runlog import whole_lines
+
+
+def finished(run_dir: Path, budget: int) -> bool:
+    """A run is done when tscl up wrote its summary.json, the learner reached the budget and
+    the budget's evaluation is in eval.csv.
+
+    The frames come from the summary, or from the learner's metrics where the summary saw none
+    (a run stopped after the learner finished but before the summary: the resumed learner has
+    nothing left to train and publishes no metrics). A run whose last evaluations were cut
+    short is resumed like any other: the evaluator takes them from eval_pending/.
+    """
+    from services.evaluator import last_evaluated
+
+    try:
+        frames = json.loads((run_dir / run_folder.SUMMARY).read_text()).get("frames", 0)
+    except (OSError, ValueError, AttributeError):
+        return False
+    return (frames >= budget or frames_so_far(run_dir) >= budget) and (last_evaluated(run_dir) or 0) >= budget
+
+
+def final_evaluated(run_dir: Path, episodes: int) -> bool:
+    """final_eval.json holds every subtask and policy on `episodes` episodes (or none are wanted)."""
+    if episodes == 0:
+        return True
+    try:
+        results = json.loads((run_dir / run_folder.FINAL_EVAL).read_text())["results"]
+        return all(r["episodes"] == episodes for by_policy in results.values() for r in by_policy.values())
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return False
+
+
+def frames_so_far(run_dir: Path) -> int:
+    """Learner frames from the last line of the learner's rows (0 if none yet)."""
+    path = run_dir / run_folder.jsonl(run_folder.LEARNER_METRICS)
+    try:
+        with path.open("rb") as f:
+            f.seek(max(0, path.stat().st_size - 4096))
+            lines = whole_lines(f.read())
+        return int(json.loads(lines[-1])["frames"]) if lines else 0
+    except (OSError, ValueError, KeyError, IndexError):
+        return 0
+
+
+KEPT_ON_RESTART = (run_folder.EXPERIMENT, run_folder.UP_LOG, run_folder.RUN_CONFIG)
+"""What a run started afresh keeps of its folder: what it is, and the log of every attempt."""
+
+
+def clear_attempt(run_dir: Path) -> bool:
+    """Remove what an earlier attempt of a run left (rows, decisions, teacher state, summary,
+    pending weights, events), so that a run started afresh (it has no checkpoint to resume:
+    killed before its first one, or a clone without checkpoints) does not append to another
+    attempt's files; True if there was anything."""
+    stale = [p for p in run_dir.iterdir() if p.name not in KEPT_ON_RESTART]
+    for path in stale:
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
+    return bool(stale)
