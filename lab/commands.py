@@ -153,14 +153,14 @@ def findings(
     folder: Annotated[Path, typer.Argument(help="A folder written by tscl experiment (its suites, each with analysis_plan.json).")],
 ) -> None:
     """Every suite's verdicts as its analysis plan says, one table (also written to FOLDER/findings.md)."""
-    from lab import plots
+    from lab import suite_data, tables
 
     with CliError():
         if not folder.is_dir():
             raise FileNotFoundError(f"no such folder {folder}")
-        if not plots.suite_dirs(folder):
+        if not suite_data.suite_dirs(folder):
             raise FileNotFoundError(f"no suite.json in {folder} or its subfolders: run tscl experiment first")
-        table = plots.findings_summary(folder)
+        table = tables.findings_summary(folder)
     (folder / "findings.md").write_text(table)
     typer.echo(table)
 
@@ -171,7 +171,7 @@ def plot(
     policy: Annotated[str, typer.Option("--policy", help="Policy of the segments figure and the table: sampled (or sample) or greedy.")] = "sampled",
 ):
     """Learning curves like the paper's figs. 4-7 and a results table (markdown) for each suite in FOLDER."""
-    from lab import plots
+    from lab import plots, suite_data
 
     with CliError():
         policy = {"sample": "sampled"}.get(policy, policy)  # the spelling of `tscl evaluate`
@@ -179,7 +179,7 @@ def plot(
             raise ValueError(f"--policy must be sampled or greedy, got {policy!r}")
         if not folder.is_dir():
             raise FileNotFoundError(f"no such folder {folder}")
-        found = plots.suite_dirs(folder)
+        found = suite_data.suite_dirs(folder)
         if not found:
             raise FileNotFoundError(f"no suite.json in {folder} or its subfolders: run tscl experiment first")
     for suite_dir in found:

@@ -1,6 +1,6 @@
 """Statistics of learning curves over seeds: intervals, AUC, frames to a threshold, a bootstrap test.
 
-Pure functions over numpy arrays; `lab/plots` reads the run folders and calls these.
+Pure functions over numpy arrays; `lab/suite_data` and `lab/tables` read the run folders and call these.
 
 - Means over seeds carry a two-sided 95% Student-t interval (`mean_ci`): with the 3 to 10
   seeds of an RL comparison, a percentile bootstrap of the mean is too narrow (Colas et al.

@@ -294,7 +294,7 @@ CURVE_COLUMNS = 10
 def curves_markdown(per_setting: list[dict], bench: BenchLearnConfig) -> str:
     """curves.md: per subtask, each setting's mean held-out success over its seeds at evenly spaced
     evaluations; each seed's, in seed order, where some of its runs had stopped."""
-    from lab.plots import _short_frames
+    from lab.suite_data import short_frames
 
     text = [f"Held-out success (sampled policy, {bench.episodes} episodes an evaluation), mean over the seeds "
             "of each setting; where a run had stopped (once it has passed every threshold), each seed's in seed "
@@ -304,7 +304,7 @@ def curves_markdown(per_setting: list[dict], bench: BenchLearnConfig) -> str:
         frames = sorted({f for c in mine for p in c["points"] for f in p})
         step = -(-len(frames) // CURVE_COLUMNS)
         shown = frames[::-1][::step][::-1]  # evenly spaced, ending at the last
-        text += [f"**{subtask}**", "", "| setting | seeds | " + " | ".join(_short_frames(f) for f in shown) + " |",
+        text += [f"**{subtask}**", "", "| setting | seeds | " + " | ".join(short_frames(f) for f in shown) + " |",
                  "|" + " --- |" * (len(shown) + 2)]
         for c in mine:
             cells = []
@@ -330,7 +330,7 @@ def _plot(rows: list[dict], order: list[str], budget: int) -> bytes | None:
     if not panels:
         return None
     names = [n for n in order if any(r["setting"] == n for r in rows)]
-    from lab.plots import _frames_axis
+    from lab.plots import frames_axis
 
     fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 0.35 * len(names) + 1.5), squeeze=False, sharey=True)
     axes[0][0].invert_yaxis()  # the first setting on top (once: the y axis is shared)
@@ -349,7 +349,7 @@ def _plot(rows: list[dict], order: list[str], budget: int) -> bytes | None:
         ax.axvline(budget, color="0.5", lw=0.8, ls="--")
         ax.set_xlabel("learner frames (bar: median; red: not by the budget)", fontsize=8)
         ax.set_yticks(range(len(names)), names, fontsize=8)
-        _frames_axis(ax, int(budget * 1.1))
+        frames_axis(ax, int(budget * 1.1))
         ax.grid(axis="x", alpha=0.3)
     return _png(fig)
 
@@ -358,7 +358,7 @@ def _plot_curves(per_setting: list[dict], budget: int) -> bytes | None:
     """The learning curves as PNG bytes (None without runs): per subtask, each setting's mean over its
     seeds (thick, where every seed's run got there) and each seed's run (thin)."""
     plt = _pyplot()
-    from lab.plots import _frames_axis
+    from lab.plots import frames_axis
 
     subtasks = list(dict.fromkeys(c["subtask"] for c in per_setting))
     if not subtasks:
@@ -376,7 +376,7 @@ def _plot_curves(per_setting: list[dict], budget: int) -> bytes | None:
                     label=f"{c['setting']} (n={len(c['points'])})")
         ax.set_title(f"{subtask}: held-out success (sampled)", fontsize=9)
         ax.set_xlabel("learner frames (thick: mean over seeds; thin: each seed)", fontsize=8)
-        _frames_axis(ax, budget)
+        frames_axis(ax, budget)
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, ncol=2, loc="upper left")

@@ -129,13 +129,13 @@ def test_readers_of_a_live_log_see_whole_lines_only(tmp_path):
     # A reader racing an append (or after a kill) can see a last line without its newline: a
     # CSV row torn inside its frames field would read as a row at the wrong frames.
     from common.runtime.runlog import whole_lines
-    from lab import plots
-    from lab.experiment import frames_so_far
+    from lab import suite_data
+    from lab.run_state import frames_so_far
 
     assert whole_lines(b"a\nb\nc") == [b"a", b"b"] and whole_lines(b"abc") == [] and whole_lines(b"") == []
     assert whole_lines(b"a\n\nb\n") == [b"a", b"", b"b"]
     (tmp_path / "eval.csv").write_bytes(b"frames,eval/M3S3/success_sampled\n0,0.1\n250000,0.2\n25")
-    assert plots.read_eval(tmp_path)["frames"].tolist() == [0, 250_000]
+    assert suite_data.read_eval(tmp_path)["frames"].tolist() == [0, 250_000]
     (tmp_path / "learner_metrics.jsonl").write_bytes(b'{"frames": 160}\n{"frames": 320}\n{"frames": 4')
     assert frames_so_far(tmp_path) == 320
 

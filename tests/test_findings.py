@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from lab import analysis_plan, findings, plots, suites
+from lab import analysis_plan, findings, suite_data, suites, tables
 from tests.test_plots import make_suite
 
 
@@ -19,8 +19,8 @@ def planned_suite(tmp_path, suite, midpoints, seeds=4, planned_seeds=None):
 
 
 def verdicts(tmp_path, suite, midpoints, seeds=4, key="auc", planned_seeds=None):
-    loaded = plots.load_suite(planned_suite(tmp_path, suite, midpoints, seeds, planned_seeds))
-    return {r["test"].name: r["verdict"] for r in findings.judge(loaded["plan"], plots.plan_values(loaded)[key])}
+    loaded = suite_data.load_suite(planned_suite(tmp_path, suite, midpoints, seeds, planned_seeds))
+    return {r["test"].name: r["verdict"] for r in findings.judge(loaded["plan"], suite_data.plan_values(loaded)[key])}
 
 
 def test_trajectory_findings_reproduced_where_the_curves_say_so(tmp_path):
@@ -100,16 +100,16 @@ def test_no_verdict_before_three_paired_seeds_and_so_far_below_the_planned_seeds
 
 def test_seeds_beyond_the_plan_are_in_no_test(tmp_path):
     # Seed 3 would make A's gain significant; the plan has seeds 0-2 only, so it is not counted.
-    loaded = plots.load_suite(planned_suite(tmp_path, "trajectory", {"baseline": 0.6, "A": 0.4, "B": 0.2, "C": 0.45},
+    loaded = suite_data.load_suite(planned_suite(tmp_path, "trajectory", {"baseline": 0.6, "A": 0.4, "B": 0.2, "C": 0.45},
                                             seeds=4, planned_seeds=3))
-    rows = findings.judge(loaded["plan"], plots.plan_values(loaded)["auc"])
+    rows = findings.judge(loaded["plan"], suite_data.plan_values(loaded)["auc"])
     assert {r["n"] for r in rows} == {3}
 
 
 @pytest.mark.parametrize("suite", ["trajectory", "pacing", "ordering", "teacher"])
 def test_every_suite_table_has_its_findings_section_with_a_verdict_per_planned_test(tmp_path, suite):
     midpoints = {c.name: 0.5 for c in suites.conditions(suite, 0.01)}
-    table = plots.results_markdown(plots.load_suite(planned_suite(tmp_path, suite, midpoints, seeds=3)))
+    table = tables.results_markdown(suite_data.load_suite(planned_suite(tmp_path, suite, midpoints, seeds=3)))
     section = table.split("## The paper's findings, by the analysis plan")[1].split("\n## ")[0]
     assert "Every run finished under it as it is now" in section
     for metric in ("auc", "checkpoint", "auc_greedy", "auc_late"):
@@ -121,13 +121,13 @@ def test_every_suite_table_has_its_findings_section_with_a_verdict_per_planned_t
 def test_a_plan_changed_after_a_run_finished_makes_the_analysis_exploratory(tmp_path):
     suite_dir = planned_suite(tmp_path, "ordering", {"baseline": 0.5, "regular": 0.3, "anti": 0.5, "random": 0.3})
     analysis_plan.record_finished(suite_dir, "anti-s0")
-    assert "Exploratory" not in plots.results_markdown(plots.load_suite(suite_dir))
+    assert "Exploratory" not in tables.results_markdown(suite_data.load_suite(suite_dir))
     path = suite_dir / analysis_plan.PLAN_NAME
     path.write_text(path.read_text().replace('"margin": 0.025', '"margin": 0.04'))
-    table = plots.results_markdown(plots.load_suite(suite_dir))
+    table = tables.results_markdown(suite_data.load_suite(suite_dir))
     assert "**Exploratory**: the plan changed after 1 runs had finished under it (anti-s0)" in table
     path.unlink()
-    table = plots.results_markdown(plots.load_suite(suite_dir))
+    table = tables.results_markdown(suite_data.load_suite(suite_dir))
     assert "**Exploratory**: this folder has no analysis_plan.json" in table
 
 

@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 from cli import app
 from common.runtime import run_folder
 from lab import experiment as ex
-from lab import plots, suites
+from lab import plots, suite_data, suites, tables
 from services.evaluator import EvalConfig
 
 SCALE = 0.01  # budget 50K frames, evaluated every 2.5K
@@ -85,19 +85,19 @@ def test_teacher_suite_writes_curves_choices_and_a_table(tmp_path):
 def test_teacher_choices_are_summarised_to_a_small_file_that_a_clone_plots_from(tmp_path):
     suite_dir = make_suite(tmp_path, "teacher", {"baseline": 0.6, "manualB": 0.3, "online": 0.6, "window": 0.58,
                                                  "sampling": 0.35, "uniform": 0.62}, seeds=2)
-    suite = plots.load_suite(suite_dir)
+    suite = suite_data.load_suite(suite_dir)
     online = next(r for r in suite["runs"] if r["id"] == "online-s0")
     counts = online["decision_counts"]
-    assert counts.shape == (9, plots.SHARE_BINS) and counts.sum() == 300  # the torn line is not counted
+    assert counts.shape == (9, suite_data.SHARE_BINS) and counts.sum() == 300  # the torn line is not counted
     handover = suite["conditions"][[c["name"] for c in suite["conditions"]].index("online")]["curriculum"]["teacher_frames"]
-    first_target_bin = int(np.ceil(handover / suite["budget"] * plots.SHARE_BINS))
-    m3s3 = plots.SUBTASK_ORDER.index("M3S3")
+    first_target_bin = int(np.ceil(handover / suite["budget"] * suite_data.SHARE_BINS))
+    m3s3 = suite_data.SUBTASK_ORDER.index("M3S3")
     assert counts[m3s3, :first_target_bin - 1].sum() == 0 and counts[:, first_target_bin:].sum() == counts[m3s3, first_target_bin:].sum()
-    assert counts[plots.SUBTASK_ORDER.index("M1S1")].sum() == counts[plots.SUBTASK_ORDER.index("M2S1")].sum() > 0
+    assert counts[suite_data.SUBTASK_ORDER.index("M1S1")].sum() == counts[suite_data.SUBTASK_ORDER.index("M2S1")].sum() > 0
     assert next(r for r in suite["runs"] if r["id"] == "baseline-s0")["decision_counts"] is None  # not a teacher
     # The figure shows the teacher's lead only (after it, every decision is the target): a third each.
     end, lead, share = plots.teacher_shares(suite, "online")
-    assert end == handover and lead.shape == (9, round(plots.SHARE_BINS * handover / suite["budget"]))
+    assert end == handover and lead.shape == (9, round(suite_data.SHARE_BINS * handover / suite["budget"]))
     assert lead[m3s3].sum() == 0 and np.allclose(share.sum(axis=0)[lead.sum(axis=0) > 0], 1) and share.max() < 0.7
     shares = suite_dir / "online-s0" / run_folder.TEACHER_SHARES
     assert shares.stat().st_size < 5_000
@@ -105,12 +105,12 @@ def test_teacher_choices_are_summarised_to_a_small_file_that_a_clone_plots_from(
     figure = plots.plot_teacher(suite, tmp_path / "from-logs.png").read_bytes()
     for log in suite_dir.glob("*/teacher_decisions.jsonl"):
         log.unlink()
-    clone = plots.load_suite(suite_dir)
+    clone = suite_data.load_suite(suite_dir)
     for a, b in zip(suite["runs"], clone["runs"]):
         assert (a["decision_counts"] is None and b["decision_counts"] is None) or (a["decision_counts"] == b["decision_counts"]).all()
     assert plots.plot_teacher(clone, tmp_path / "from-shares.png").read_bytes() == figure
     # The same choices as a table: per period of the lead, then after the handover (target only).
-    table = plots.results_markdown(clone).split("## The teachers' choices")[1]
+    table = tables.results_markdown(clone).split("## The teachers' choices")[1]
     rows = [line.split(" | ") for line in table.splitlines() if line.startswith("| online |")]
     assert len(rows) == 5 and sum(int(r[2].replace(",", "")) for r in rows) == 2 * 300
     assert rows[-1][-1] == "100% |" and all(r[3] != "0%" for r in rows[:-1])  # M1S1 in every period of the lead
@@ -119,23 +119,23 @@ def test_teacher_choices_are_summarised_to_a_small_file_that_a_clone_plots_from(
 def test_metrics_of_a_run_follow_its_curve():
     frames = np.array([0, 10, 20, 30, 40], float)
     success = np.array([0.0, 0.2, 0.4, 0.6, 0.8])
-    m = plots.run_metrics(frames, success, 40)
+    m = suite_data.run_metrics(frames, success, 40)
     assert m["final"] == pytest.approx(0.8) and m["auc"] == pytest.approx(0.4)
     assert m["to25"] == pytest.approx(12.5) and m["to50"] == pytest.approx(25.0)
-    never = plots.run_metrics(frames, success * 0.1, 40)
+    never = suite_data.run_metrics(frames, success * 0.1, 40)
     assert never["to50"] == 40 and never["reached_to50"] == 0.0  # counted as the budget, flagged
-    short = plots.run_metrics(frames[:3], success[:3], 40)  # not evaluated up to the budget
+    short = suite_data.run_metrics(frames[:3], success[:3], 40)  # not evaluated up to the budget
     assert math.isnan(short["final"]) and math.isnan(short["auc"]) and math.isnan(short["to50"])
     assert short["to25"] == pytest.approx(12.5)
 
 
 def test_results_table_finds_a_known_difference_on_files_and_not_a_null_one(tmp_path):
     suite_dir = make_suite(tmp_path, "ordering", {"baseline": 0.55, "regular": 0.25, "anti": 0.55, "random": 0.3}, seeds=5)
-    suite = plots.load_suite(suite_dir)
-    metrics = plots.condition_metrics(suite)
+    suite = suite_data.load_suite(suite_dir)
+    metrics = suite_data.condition_metrics(suite)
     assert len(metrics["regular"]["auc"]) == 5
     assert metrics["regular"]["auc"].mean() > metrics["baseline"]["auc"].mean() + 0.2
-    welch, paired = plots.results_markdown(suite).split("## Differences")[1].split("## Paired by seed")
+    welch, paired = tables.results_markdown(suite).split("## Differences")[1].split("## Paired by seed")
     for diffs in (welch, paired):
         rows = {line.split("|")[1].strip(): line.split("|")[2:] for line in diffs.splitlines() if line.startswith("| ")}
         auc, to50 = rows["B regular"][1], rows["B regular"][3]
@@ -157,11 +157,11 @@ def test_missing_runs_are_left_out_not_fatal(tmp_path):
     (suite_dir / "A-s0" / "eval.csv").write_text("frames,version\n")
     still_training = suite_dir / "B-s1" / "eval.csv"  # evaluated up to half its budget so far
     still_training.write_text("".join(still_training.read_text().splitlines(keepends=True)[:11]))
-    table = plots.results_markdown(plots.load_suite(suite_dir))
+    table = tables.results_markdown(suite_data.load_suite(suite_dir))
     assert "| trajectory C | 1 |" in table and "| trajectory A | 1 |" in table and "| trajectory B | 1 |" in table
     assert "5 of 8 runs finished" in table
     assert "n/a (needs 2 seeds each)" in table
-    assert plots.plot_curves(plots.load_suite(suite_dir), tmp_path / "c.png").read_bytes()[:8] == PNG
+    assert plots.plot_curves(suite_data.load_suite(suite_dir), tmp_path / "c.png").read_bytes()[:8] == PNG
 
 
 def test_tscl_plot_finds_every_suite_in_a_folder(tmp_path):
@@ -193,10 +193,10 @@ def test_suite_folders_are_found_at_any_depth(tmp_path):
     for sub in ("scale0.1/pacing", "scale0.1/teacher", "scale0.3/trajectory"):
         (tmp_path / sub).mkdir(parents=True)
         (tmp_path / sub / "suite.json").write_text("{}")
-    assert plots.suite_dirs(tmp_path) == [tmp_path / "scale0.1/pacing", tmp_path / "scale0.1/teacher",
+    assert suite_data.suite_dirs(tmp_path) == [tmp_path / "scale0.1/pacing", tmp_path / "scale0.1/teacher",
                                           tmp_path / "scale0.3/trajectory"]
-    assert plots.suite_dirs(tmp_path / "scale0.3" / "trajectory") == [tmp_path / "scale0.3" / "trajectory"]
-    assert plots.suite_dirs(tmp_path / "scale0.3" / "trajectory" / "nothing") == []
+    assert suite_data.suite_dirs(tmp_path / "scale0.3" / "trajectory") == [tmp_path / "scale0.3" / "trajectory"]
+    assert suite_data.suite_dirs(tmp_path / "scale0.3" / "trajectory" / "nothing") == []
 
 
 def test_final_checkpoints_get_a_column_and_a_per_subtask_table(tmp_path):
@@ -208,10 +208,10 @@ def test_final_checkpoints_get_a_column_and_a_per_subtask_table(tmp_path):
         good = 0.9 if run.name.startswith("B") else 0.2  # B learnt the target, the others did not
         results = {s: {p: {"episodes": 500, "success_rate": float(np.clip(good + rng.normal(0, 0.02), 0, 1)) if s == "M3S3" else 0.7,
                            "mean_return": 0.5, "mean_length": 40.0} for p in ("greedy", "sample")}
-                   for s in plots.SUBTASK_ORDER}
+                   for s in suite_data.SUBTASK_ORDER}
         (run / "final_eval.json").write_text(json.dumps({"frames": 50_000, "results": results}))
     (suite_dir / "A-s1" / "final_eval.json").write_text("{cut")
-    table = plots.results_markdown(plots.load_suite(suite_dir))
+    table = tables.results_markdown(suite_data.load_suite(suite_dir))
     means, rest = table.split("## Differences")
     assert "final checkpoint (500 episodes)" in means
     b_row = next(line for line in means.splitlines() if line.startswith("| trajectory B |"))
@@ -221,7 +221,7 @@ def test_final_checkpoints_get_a_column_and_a_per_subtask_table(tmp_path):
     assert "significant" in b_diff.split("|")[-2]
     per_subtask = table.split("## Final checkpoint on every subtask")[1]
     rows = {line.split("|")[1].strip(): line.split("|")[2:-1] for line in per_subtask.splitlines() if line.startswith("| ")}
-    assert rows["condition"][1:] == [f" {s} " for s in plots.SUBTASK_ORDER]
+    assert rows["condition"][1:] == [f" {s} " for s in suite_data.SUBTASK_ORDER]
     assert rows["trajectory A"][0].strip() == "2" and rows["trajectory C"][0].strip() == "2"
     assert rows["trajectory B"][0].strip() == "3" and rows["trajectory B"][-1].strip().startswith("0.9")
     assert rows["trajectory B"][1].strip().startswith("0.700")
