@@ -12,7 +12,8 @@ import pytest
 from minigrid.core.world_object import Door
 
 from common.env.encoding import ROOM_FURNITURE, ROOM_TYPES
-from common.env.household import HouseholdEnv, HouseholdObject
+from common.env.household import HouseholdEnv
+from common.env.things import HouseholdObject
 from common.env.missions import ROOM_WORDS, TEMPLATES
 from common.env.subtasks import DEFAULT_GRID
 

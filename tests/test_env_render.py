@@ -8,7 +8,8 @@ import numpy as np
 from minigrid.core.grid import Grid
 
 from common.env.encoding import APPLIANCE_TYPES, FURNITURE_TYPES, OBJECT_COLORS, OBJECT_TYPES
-from common.env.household import Appliance, Furniture, HouseholdEnv, HouseholdObject
+from common.env.household import HouseholdEnv
+from common.env.things import Appliance, Furniture, HouseholdObject
 
 
 def _things():

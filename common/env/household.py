@@ -29,44 +29,33 @@ updated on every change, so both always agree; a test checks them against minigr
 from __future__ import annotations
 
 import random
-from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from minigrid.core.constants import COLORS
 from minigrid.core.grid import Grid
 from minigrid.core.mission import MissionSpace
 from minigrid.core.world_object import Door, Wall, WorldObj
 from minigrid.minigrid_env import MiniGridEnv
-from minigrid.utils.rendering import (
-    fill_coords,
-    point_in_circle,
-    point_in_line,
-    point_in_rect,
-    point_in_triangle,
-)
 
 from common.env.encoding import (
     APPLIANCE_TYPES,
     COLOR_TO_IDX,
-    FURNITURE_COLOR,
     OBJECT_COLORS,
     OBJECT_TO_IDX,
     ROOM_FURNITURE,
-    ROOM_TYPES,
-    STATE_TO_IDX,
 )
+from common.env.layout import MAX_GEN_TRIES, Filler, Room, generate_layout
 from common.env.missions import sample_mission
 from common.env.subtasks import DEFAULT_GRID, SubtaskGrid
+from common.env.things import OFF, ON, Appliance, Furniture, HouseholdObject
 
 VIEW = 7
 _PAD = VIEW - 1  # the encoded grid is padded with walls so a view slice never leaves it
 _WALL_CODE = (OBJECT_TO_IDX["wall"], COLOR_TO_IDX["grey"], 0)
 _EMPTY_CODE = (OBJECT_TO_IDX["empty"], 0, 0)
 _DOOR, _WALL = OBJECT_TO_IDX["door"], OBJECT_TO_IDX["wall"]
-_OFF, _ON = STATE_TO_IDX["off"], STATE_TO_IDX["on"]
 _DIRS = ((1, 0), (0, 1), (-1, 0), (0, -1))  # minigrid's DIR_TO_VEC: right, down, left, up
 # np.rot90(view, (d + 1) % 4, axes=(1, 0)) for agent direction d, as views
 _ROTATIONS = (
@@ -75,8 +64,6 @@ _ROTATIONS = (
     lambda m: m.swapaxes(0, 1)[::-1],
     lambda m: m,
 )
-MAX_GEN_TRIES = 20
-PROBES = 32
 
 
 class Actions(IntEnum):
@@ -87,190 +74,6 @@ class Actions(IntEnum):
     pickup = 4
 
 
-# --------------------------------------------------------------------------------------
-# World objects
-# --------------------------------------------------------------------------------------
-
-
-class HouseholdThing(WorldObj):
-    """Base of the new object types. WorldObj.__init__ is bypassed: it only accepts
-    minigrid's own type names, and we do not add ours to minigrid's global table."""
-
-    def __init__(self, type: str, color: str):
-        self.type = type
-        self.color = color
-        self.contains = None
-        self.init_pos = None
-        self.cur_pos = None
-
-    def encode(self) -> tuple[int, int, int]:
-        return (OBJECT_TO_IDX[self.type], COLOR_TO_IDX[self.color], 0)
-
-    def render(self, img: np.ndarray) -> None:
-        _DRAW[self.type](img, self)
-
-
-class HouseholdObject(HouseholdThing):
-    """pen, book, cup, bowl, shirt: picked up by `pickup`."""
-
-    def can_pickup(self) -> bool:
-        return True
-
-
-class Furniture(HouseholdThing):
-    def __init__(self, type: str):
-        super().__init__(type, FURNITURE_COLOR)
-
-
-class Appliance(Furniture):
-    """A light or a TV: `toggle` switches it on and off."""
-
-    def __init__(self, type: str):
-        super().__init__(type)
-        self.is_on = False
-
-    def toggle(self, env: MiniGridEnv, pos: tuple[int, int]) -> bool:
-        self.is_on = not self.is_on
-        return True
-
-    def encode(self) -> tuple[int, int, int]:
-        return (OBJECT_TO_IDX[self.type], COLOR_TO_IDX[self.color], _ON if self.is_on else _OFF)
-
-
-# --------------------------------------------------------------------------------------
-# Layout
-# --------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Room:
-    """A rectangle of cells, walls included: top-left (x, y), width w, height h."""
-
-    type: str
-    x: int
-    y: int
-    w: int
-    h: int
-
-    def interior(self) -> list[tuple[int, int]]:
-        return [(i, j) for j in range(self.y + 1, self.y + self.h - 1)
-                for i in range(self.x + 1, self.x + self.w - 1)]
-
-    def contains(self, i: int, j: int) -> bool:
-        return self.x < i < self.x + self.w - 1 and self.y < j < self.y + self.h - 1
-
-
-def _clash(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
-    """Two rooms may share wall cells only: their rectangles overlap in a 2x2 block otherwise."""
-    iw = min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0])
-    ih = min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1])
-    return iw >= 2 and ih >= 2
-
-
-def _attach(rng: random.Random, p: tuple[int, int, int, int], side: int, w: int, h: int):
-    """A w x h rectangle sharing side `side` (0 right, 1 bottom, 2 left, 3 top) of p, placed
-    so that the two interiors face each other over at least one cell; and a door there."""
-    px, py, pw, ph = p
-    if side in (0, 2):
-        x = px + pw - 1 if side == 0 else px - w + 1
-        y = rng.randint(py + 3 - h, py + ph - 3)
-        door = (px + pw - 1 if side == 0 else px,
-                rng.randint(max(py, y) + 1, min(py + ph, y + h) - 2))
-    else:
-        y = py + ph - 1 if side == 1 else py - h + 1
-        x = rng.randint(px + 3 - w, px + pw - 3)
-        door = (rng.randint(max(px, x) + 1, min(px + pw, x + w) - 2),
-                py + ph - 1 if side == 1 else py)
-    return (x, y, w, h), door
-
-
-def generate_layout(rng: random.Random, n_rooms: int, min_size: int, max_size: int):
-    """Rooms (shifted so the top-left is (0, 0)) and door cells. Bounded: after
-    MAX_GEN_TRIES random attachments a room goes to the right of the rightmost room,
-    where nothing can clash."""
-    rects = [(0, 0, rng.randint(min_size, max_size), rng.randint(min_size, max_size))]
-    doors = []
-    for _ in range(n_rooms - 1):
-        w, h = rng.randint(min_size, max_size), rng.randint(min_size, max_size)
-        for _ in range(MAX_GEN_TRIES):
-            rect, door = _attach(rng, rng.choice(rects), rng.randrange(4), w, h)
-            if not any(_clash(rect, r) for r in rects):
-                break
-        else:
-            rightmost = max(rects, key=lambda r: r[0] + r[2])
-            rect, door = _attach(rng, rightmost, 0, w, h)
-        rects.append(rect)
-        doors.append(door)
-    x0 = min(r[0] for r in rects)
-    y0 = min(r[1] for r in rects)
-    types = rng.sample(ROOM_TYPES, n_rooms)
-    rooms = [Room(t, x - x0, y - y0, w, h) for t, (x, y, w, h) in zip(types, rects)]
-    return rooms, [(x - x0, y - y0) for x, y in doors]
-
-
-# 3x3 ring around a cell, in cyclic order; even indices are the 4-neighbours
-_RING = ((0, -1), (1, -1), (1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1))
-_SIDES = ((0, -1), (1, 0), (0, 1), (-1, 0))
-
-
-class _Filler:
-    """Fills cells one at a time without ever cutting the free space in two.
-
-    `free` marks cells the agent can stand on (floor and doors). Blocking cell p keeps the
-    free cells connected if p's free 4-neighbours are connected through its 8 neighbours
-    (a local test that implies the global property); `reachable` cells (objects,
-    appliances) must also keep at least one free side."""
-
-    def __init__(self, width: int, height: int):
-        self.width = width
-        self.free = bytearray(width * height)
-        self.reachable: set[int] = set()  # cell indices j * width + i
-
-    def can_fill(self, i: int, j: int, needs_side: bool) -> bool:
-        f, w = self.free, self.width
-        k = j * w + i
-        ring = (f[k - w], f[k - w + 1], f[k + 1], f[k + w + 1],
-                f[k + w], f[k + w - 1], f[k - 1], f[k - w - 1])
-        if needs_side and not (ring[0] or ring[2] or ring[4] or ring[6]):
-            return False
-        if 0 in ring:
-            start = ring.index(0)
-            runs_with_side, in_run, side = 0, False, False
-            for n in range(start + 1, start + 9):
-                if ring[n % 8]:
-                    if not in_run:
-                        in_run, side = True, False
-                    side = side or n % 2 == 0
-                elif in_run:
-                    in_run = False
-                    runs_with_side += side
-            if runs_with_side > 1:
-                return False
-        for d in (-w, 1, w, -1):
-            q = k + d
-            if q in self.reachable and not any(f[q + e] and q + e != k for e in (-w, 1, w, -1)):
-                return False
-        return True
-
-    def fill(self, rng: random.Random, cells: list[tuple[int, int]],
-             needs_side: bool) -> tuple[int, int] | None:
-        """Block a random cell of `cells` that can be filled: random probes first (cheaper
-        than shuffling), then a scan of all of them so that None means none fits."""
-        n = len(cells)
-        for _ in range(PROBES):
-            i, j = cells[int(rng.random() * n)]  # randrange is ~10x slower
-            if self.free[j * self.width + i] and self.can_fill(i, j, needs_side):
-                return self._take(i, j, needs_side)
-        for i, j in cells:
-            if self.free[j * self.width + i] and self.can_fill(i, j, needs_side):
-                return self._take(i, j, needs_side)
-        return None
-
-    def _take(self, i: int, j: int, needs_side: bool) -> tuple[int, int]:
-        self.free[j * self.width + i] = 0
-        if needs_side:
-            self.reachable.add(j * self.width + i)
-        return i, j
 
 
 # --------------------------------------------------------------------------------------
@@ -342,7 +145,7 @@ class HouseholdEnv(MiniGridEnv):
         height = max(r.y + r.h for r in rooms)
         wall = Wall()
         cells: list[WorldObj | None] = [wall] * (width * height)
-        filler = _Filler(width, height)
+        filler = Filler(width, height)
         interiors = [r.interior() for r in rooms]
         for interior in interiors:
             for i, j in interior:
@@ -459,7 +262,7 @@ class HouseholdEnv(MiniGridEnv):
                 self._opaque[_PAD + fx, _PAD + fy] = not cell.is_open
             elif isinstance(cell, Appliance):
                 cell.toggle(self, (fx, fy))
-                self._enc[_PAD + fx, _PAD + fy, 2] = _ON if cell.is_on else _OFF
+                self._enc[_PAD + fx, _PAD + fy, 2] = ON if cell.is_on else OFF
                 if cell.is_on:
                     terminated = True
                     outcome = "success" if cell is self.target else "wrong_appliance"
@@ -554,7 +357,7 @@ def _process_vis(opaque: bytes) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------
-# ASCII and pictures
+# ASCII maps
 # --------------------------------------------------------------------------------------
 
 _ASCII_OBJECT = {"pen": "p", "book": "b", "cup": "c", "bowl": "w", "shirt": "s"}
@@ -584,123 +387,3 @@ def _ascii_cell(obj: WorldObj | None) -> str:
     return code[0] + "*" if isinstance(obj, Appliance) and obj.is_on else code
 
 
-_WOOD, _DARK_WOOD = (190, 140, 80), (110, 70, 35)
-_WHITE, _DARK = (230, 230, 230), (40, 40, 40)
-
-
-def _c(obj: WorldObj) -> tuple[int, int, int]:
-    return tuple(int(v) for v in COLORS[obj.color])
-
-
-def _draw_pen(img, o):
-    fill_coords(img, point_in_line(0.2, 0.8, 0.75, 0.25, r=0.06), _c(o))
-    fill_coords(img, point_in_circle(0.8, 0.2, 0.06), _WHITE)
-
-
-def _draw_book(img, o):
-    fill_coords(img, point_in_rect(0.2, 0.8, 0.15, 0.85), _c(o))
-    fill_coords(img, point_in_rect(0.2, 0.32, 0.15, 0.85), tuple(v // 2 for v in _c(o)))
-    fill_coords(img, point_in_rect(0.72, 0.78, 0.2, 0.8), _WHITE)
-
-
-def _draw_cup(img, o):
-    fill_coords(img, point_in_circle(0.68, 0.55, 0.16), _c(o))
-    fill_coords(img, point_in_circle(0.68, 0.55, 0.08), (0, 0, 0))
-    fill_coords(img, point_in_rect(0.25, 0.65, 0.3, 0.8), _c(o))
-
-
-def _draw_bowl(img, o):
-    disk = point_in_circle(0.5, 0.4, 0.38)
-    fill_coords(img, lambda x, y: y >= 0.4 and disk(x, y), _c(o))
-
-
-def _draw_shirt(img, o):
-    fill_coords(img, point_in_rect(0.3, 0.7, 0.25, 0.85), _c(o))
-    fill_coords(img, point_in_rect(0.12, 0.88, 0.25, 0.45), _c(o))
-    fill_coords(img, point_in_triangle((0.4, 0.25), (0.6, 0.25), (0.5, 0.38)), (0, 0, 0))
-
-
-def _draw_sofa(img, o):
-    fill_coords(img, point_in_rect(0.05, 0.95, 0.2, 0.5), (120, 60, 50))
-    fill_coords(img, point_in_rect(0.05, 0.95, 0.45, 0.8), (160, 80, 65))
-    fill_coords(img, point_in_rect(0.05, 0.2, 0.35, 0.85), (120, 60, 50))
-    fill_coords(img, point_in_rect(0.8, 0.95, 0.35, 0.85), (120, 60, 50))
-
-
-def _draw_table(img, o):
-    fill_coords(img, point_in_rect(0.1, 0.9, 0.25, 0.4), _WOOD)
-    fill_coords(img, point_in_rect(0.15, 0.25, 0.4, 0.85), _WOOD)
-    fill_coords(img, point_in_rect(0.75, 0.85, 0.4, 0.85), _WOOD)
-
-
-def _draw_tv(img, o):
-    fill_coords(img, point_in_rect(0.08, 0.92, 0.15, 0.7), (20, 20, 20))
-    fill_coords(img, point_in_rect(0.14, 0.86, 0.21, 0.64), (120, 200, 255) if o.is_on else (60, 60, 70))
-    fill_coords(img, point_in_rect(0.4, 0.6, 0.7, 0.85), (20, 20, 20))
-
-
-def _draw_light(img, o):
-    if o.is_on:
-        fill_coords(img, point_in_circle(0.5, 0.3, 0.45), (90, 90, 30))
-    shade = (255, 240, 80) if o.is_on else (150, 150, 120)
-    fill_coords(img, point_in_triangle((0.5, 0.1), (0.2, 0.45), (0.8, 0.45)), shade)
-    fill_coords(img, point_in_rect(0.47, 0.53, 0.45, 0.85), (150, 150, 150))
-    fill_coords(img, point_in_rect(0.3, 0.7, 0.85, 0.92), (150, 150, 150))
-
-
-def _draw_trash_bin(img, o):
-    fill_coords(img, point_in_rect(0.25, 0.75, 0.3, 0.9), (110, 130, 110))
-    fill_coords(img, point_in_rect(0.2, 0.8, 0.2, 0.3), (80, 100, 80))
-
-
-def _draw_refrigerator(img, o):
-    fill_coords(img, point_in_rect(0.2, 0.8, 0.05, 0.95), _WHITE)
-    fill_coords(img, point_in_rect(0.2, 0.8, 0.38, 0.42), (120, 120, 120))
-    fill_coords(img, point_in_rect(0.68, 0.73, 0.15, 0.32), (120, 120, 120))
-    fill_coords(img, point_in_rect(0.68, 0.73, 0.48, 0.7), (120, 120, 120))
-
-
-def _draw_coffeemaker(img, o):
-    fill_coords(img, point_in_rect(0.25, 0.75, 0.15, 0.85), (60, 40, 30))
-    fill_coords(img, point_in_circle(0.5, 0.62, 0.15), (170, 110, 60))
-
-
-def _draw_dishwasher(img, o):
-    fill_coords(img, point_in_rect(0.1, 0.9, 0.1, 0.9), (190, 190, 200))
-    fill_coords(img, point_in_rect(0.1, 0.9, 0.1, 0.25), (90, 90, 100))
-    fill_coords(img, point_in_rect(0.3, 0.7, 0.32, 0.37), (60, 60, 60))
-
-
-def _draw_bed(img, o):
-    fill_coords(img, point_in_rect(0.1, 0.9, 0.05, 0.95), _DARK_WOOD)
-    fill_coords(img, point_in_rect(0.15, 0.85, 0.35, 0.9), (70, 100, 180))
-    fill_coords(img, point_in_rect(0.25, 0.75, 0.1, 0.28), _WHITE)
-
-
-def _draw_wardrobe(img, o):
-    fill_coords(img, point_in_rect(0.1, 0.9, 0.05, 0.95), _DARK_WOOD)
-    fill_coords(img, point_in_rect(0.48, 0.52, 0.05, 0.95), _DARK)
-    fill_coords(img, point_in_circle(0.4, 0.5, 0.04), (220, 200, 120))
-    fill_coords(img, point_in_circle(0.6, 0.5, 0.04), (220, 200, 120))
-
-
-def _draw_washer(img, o):
-    fill_coords(img, point_in_rect(0.1, 0.9, 0.1, 0.9), _WHITE)
-    fill_coords(img, point_in_rect(0.1, 0.9, 0.1, 0.2), (150, 150, 150))
-    fill_coords(img, point_in_circle(0.5, 0.55, 0.28), (70, 70, 80))
-    fill_coords(img, point_in_circle(0.5, 0.55, 0.2), (120, 170, 220))
-
-
-def _draw_toilet(img, o):
-    fill_coords(img, point_in_rect(0.3, 0.7, 0.1, 0.35), _WHITE)
-    fill_coords(img, point_in_circle(0.5, 0.62, 0.25), _WHITE)
-    fill_coords(img, point_in_circle(0.5, 0.62, 0.13), (150, 190, 210))
-
-
-_DRAW = {
-    "pen": _draw_pen, "book": _draw_book, "cup": _draw_cup, "bowl": _draw_bowl,
-    "shirt": _draw_shirt, "sofa": _draw_sofa, "table": _draw_table, "tv": _draw_tv,
-    "light": _draw_light, "trash_bin": _draw_trash_bin, "refrigerator": _draw_refrigerator,
-    "coffeemaker": _draw_coffeemaker, "dishwasher": _draw_dishwasher, "bed": _draw_bed,
-    "wardrobe": _draw_wardrobe, "washer": _draw_washer, "toilet": _draw_toilet,
-}
