@@ -42,7 +42,7 @@ from pathlib import Path
 
 from common.runtime import run_folder
 from lab import analysis_plan
-from lab.run_state import clear_attempt, final_evaluated, finished, frames_so_far
+from lab.run_state import clear_attempt, compress_logs, final_evaluated, finished, frames_so_far
 from lab.suites import SUITES, RunSpec, conditions, plan
 from lab.time_box import Pace
 
@@ -259,6 +259,12 @@ def _start(args: list[str], log_path: Path) -> subprocess.Popen:
                                 env=dict(os.environ, PYTHONUNBUFFERED="1", **{STOP_WITH_PARENT_ENV: "1"}))
 
 
+def done_with(cfg: ExperimentConfig, rid: str) -> None:
+    """A run has trained its budget and been finally evaluated: note it in the plan's ledger, gzip its logs."""
+    analysis_plan.record_finished(cfg.suite_dir, rid)
+    compress_logs(cfg.suite_dir / rid)
+
+
 def ensure_analysis_plan(cfg: ExperimentConfig, specs: list[RunSpec]) -> None:
     """Write the suite's analysis plan before its first run where it has none (naming the runs
     already finished, if any), and note in its ledger every run that has finished."""
@@ -278,7 +284,7 @@ def ensure_analysis_plan(cfg: ExperimentConfig, specs: list[RunSpec]) -> None:
     if beyond:
         log.warning("seeds %s are not in %s's seeds: their runs are in no planned test", beyond, analysis_plan.PLAN_NAME)
     for rid in done:
-        analysis_plan.record_finished(cfg.suite_dir, rid)
+        done_with(cfg, rid)
     changed = analysis_plan.changed_after(cfg.suite_dir)
     if changed:
         log.warning("%s changed after %d runs had finished (%s): its analysis is exploratory",
@@ -304,7 +310,7 @@ def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) 
             source = equivalent_run(Path(cfg.out), records[spec.id], run_dir, cfg.final_episodes)
             if source is not None:
                 copy_run(source, run_dir, records[spec.id])
-                analysis_plan.record_finished(cfg.suite_dir, spec.id)
+                done_with(cfg, spec.id)
                 todo.remove(spec)
                 log.info("%s is the same run as %s: copied its results", spec.id, source)
     finals = [s.id for s in specs if s not in todo and not final_evaluated(cfg.suite_dir / s.id, cfg.final_episodes)]
@@ -358,7 +364,7 @@ def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) 
                 if finished(cfg.suite_dir / rid, spec.frames):
                     log.info("finished %s in %.0f s", rid, time.monotonic() - t0)
                     if final_evaluated(cfg.suite_dir / rid, cfg.final_episodes):
-                        analysis_plan.record_finished(cfg.suite_dir, rid)
+                        done_with(cfg, rid)
                     else:
                         finals.append(rid)
                 else:
@@ -368,7 +374,7 @@ def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) 
                 rid, proc, t0 = evaluating
                 evaluating = None
                 if final_evaluated(cfg.suite_dir / rid, cfg.final_episodes):
-                    analysis_plan.record_finished(cfg.suite_dir, rid)
+                    done_with(cfg, rid)
                     cpu = json.loads((cfg.suite_dir / rid / run_folder.FINAL_EVAL).read_text()).get("cpu_s")
                     log.info("final evaluation of %s done in %.0f s (%s CPU-s)", rid, time.monotonic() - t0, cpu)
                 else:

@@ -68,3 +68,20 @@ def clear_attempt(run_dir: Path) -> bool:
         else:
             path.unlink()
     return bool(stale)
+
+
+LOGS = (run_folder.UP_LOG, run_folder.FINAL_EVAL_LOG)
+"""A run's logs, gzipped once it is finished and finally evaluated (a clone stays small)."""
+
+
+def compress_logs(run_dir: Path) -> None:
+    """Replace each log of LOGS in `run_dir` by `<log>.gz` (whole or not at all)."""
+    import gzip
+
+    from common.runtime.checkpoint import write_atomic
+
+    for name in LOGS:
+        path = run_dir / name
+        if path.exists():
+            write_atomic(run_dir / f"{name}.gz", gzip.compress(path.read_bytes(), mtime=0))
+            path.unlink()

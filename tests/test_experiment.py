@@ -160,6 +160,7 @@ def test_manifest_lists_every_run_and_keeps_earlier_seeds(tmp_path):
 
 def _fake_finished(run_dir, record):
     run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / run_folder.UP_LOG).write_text("trained\n")
     (run_dir / "experiment.json").write_text(json.dumps(record))
     (run_dir / "summary.json").write_text(json.dumps({"frames": record["frames"]}))
     write_eval_rows(run_dir, [0, record["frames"]])
@@ -212,6 +213,7 @@ def test_runs_shared_by_suites_are_copied_not_trained_again(tmp_path):
     # Re-writing the manifest keeps where the copy came from.
     ex.write_manifest(order, suites.plan("ordering", scale=0.01, seeds=1, only=("regular",)))
     assert json.loads((regular / "experiment.json").read_text())["copied_from"] == "trajectory/B-s0"
+    assert (regular / "up.log.gz").exists() and not (regular / run_folder.UP_LOG).exists()  # gzipped once done
     # The ledger of the suite's analysis plan has both, under the plan written before them.
     assert {e["run"] for e in analysis_plan.ledger(tmp_path / "ordering")} == {"baseline-s0", "regular-s0"}
     assert analysis_plan.read_plan(tmp_path / "ordering").seen_before == ()
@@ -471,3 +473,15 @@ def test_a_run_started_afresh_does_not_append_to_an_earlier_attempt(tmp_path):
     assert run_state.clear_attempt(run_dir)
     assert sorted(p.name for p in run_dir.iterdir()) == ["experiment.json", "up.log"]
     assert not run_state.clear_attempt(run_dir)  # nothing left to clear
+
+
+def test_a_finished_runs_logs_are_gzipped_once_and_read_back_whole(tmp_path):
+    import gzip
+
+    (tmp_path / run_folder.UP_LOG).write_text("run x: 5,000 frames\n")
+    (tmp_path / run_folder.FINAL_EVAL_LOG).write_text("evaluated\n")
+    run_state.compress_logs(tmp_path)
+    run_state.compress_logs(tmp_path)  # nothing left to do
+    assert not (tmp_path / run_folder.UP_LOG).exists() and not (tmp_path / run_folder.FINAL_EVAL_LOG).exists()
+    assert gzip.decompress((tmp_path / "up.log.gz").read_bytes()) == b"run x: 5,000 frames\n"
+    assert gzip.decompress((tmp_path / "final_eval.log.gz").read_bytes()) == b"evaluated\n"
