@@ -27,6 +27,7 @@ import time
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
+from typing import Callable
 
 from common.curricula.curricula import CurriculumConfig, EpisodeResult
 from common.runtime import run_folder
@@ -137,6 +138,49 @@ def check_episode(key: str, e: messages.Episode) -> None:
         raise ValueError(f"episode of worker {e.worker!r} published on {key}")
 
 
+class Outbox:
+    """Decisions made and not yet durable, and when to save: the teacher's commit rule.
+
+    Decisions are committed at once, with the state that made them, and then published; episodes
+    that made no decision are saved every `save_every_s`, and so are retries after a failed save.
+    While a commit has failed, nothing new is decided (`blocked`): workers keep their assignment.
+    """
+
+    def __init__(self, journal, teacher: Teacher, publish: Callable[[messages.Assignment, messages.Decision], None],
+                 save_every_s: float, clock: Callable[[], float] = time.monotonic):
+        self.journal, self.teacher, self.publish = journal, teacher, publish
+        self.save_every_s, self.clock = save_every_s, clock
+        self.made: list[tuple[messages.Assignment, messages.Decision]] = []
+        self.dirty = False  # episodes seen since the last save
+        self.failing = False
+        self.saved_at = clock()
+
+    @property
+    def blocked(self) -> bool:
+        return bool(self.made)
+
+    def add(self, out: tuple[messages.Assignment, messages.Decision] | None) -> None:
+        if out is not None:
+            self.made.append(out)
+
+    def commit(self) -> bool:
+        """Save the state with the decisions made since the last commit, then publish them."""
+        if not self.journal.commit(self.teacher.state_dict(), [messages.json_line(d) for _, d in self.made]):
+            return False
+        for assignment, decision in self.made:
+            self.publish(assignment, decision)
+        self.made.clear()
+        return True
+
+    def tick(self) -> None:
+        """Commit if the rule says it is time."""
+        due = self.clock() - self.saved_at >= self.save_every_s
+        if (self.made and not self.failing) or ((self.made or self.dirty) and due):
+            self.failing = not self.commit()
+            self.dirty = self.dirty and self.failing
+            self.saved_at = self.clock()
+
+
 def run(cfg: TeacherConfig, stop: threading.Event) -> Teacher:
     import queue
 
@@ -182,46 +226,32 @@ def run(cfg: TeacherConfig, stop: threading.Event) -> Teacher:
         decision_pub = reliable_publisher(session, topics.decisions(cfg.run))
         metrics_pub = session.declare_publisher(topics.metrics(cfg.run, "teacher"))
         assign_pubs: dict[str, zenoh.Publisher] = {}
-        made: list[tuple[messages.Assignment, messages.Decision]] = []  # decided, not yet committed
 
-        def commit() -> bool:
-            """Save the state with the decisions made since the last commit, then publish them."""
-            rows = [messages.json_line(d) for _, d in made]
-            if not journal.commit(teacher.state_dict(), rows):
-                return False
-            for assignment, decision in made:
-                if assignment.worker not in assign_pubs:
-                    assign_pubs[assignment.worker] = reliable_publisher(session, topics.assignment(cfg.run, assignment.worker))
-                assign_pubs[assignment.worker].put(messages.encode(assignment))
-                decision_pub.put(messages.encode(decision))
-            made.clear()
-            return True
+        def publish(assignment: messages.Assignment, decision: messages.Decision) -> None:
+            if assignment.worker not in assign_pubs:
+                assign_pubs[assignment.worker] = reliable_publisher(session, topics.assignment(cfg.run, assignment.worker))
+            assign_pubs[assignment.worker].put(messages.encode(assignment))
+            decision_pub.put(messages.encode(decision))
 
+        outbox = Outbox(journal, teacher, publish, cfg.save_every_s)
         session.declare_subscriber(topics.episodes(cfg.run), episodes)
         session.declare_subscriber(topics.metrics(cfg.run, "learner"), on_metrics)
         session.liveliness().declare_subscriber(topics.alive(cfg.run, "worker"), on_alive, history=True)
         token = session.liveliness().declare_token(topics.alive(cfg.run, "teacher", "teacher"))
         log.info("teacher up: curriculum %s", teacher.curriculum.name)
-        saved_at, dirty, failing = time.monotonic(), False, False
         reported = time.monotonic()
         try:
             while not stop.is_set():
-                if made:  # their commit failed: nothing new is decided until they are committed
+                if outbox.blocked:
                     stop.wait(0.05)
                 else:
                     while not joins.empty():
-                        made.append(teacher.on_worker(joins.get()))
+                        outbox.add(teacher.on_worker(joins.get()))
                     first = episodes.get(timeout=0.05)
                     for key, payload in [first, *episodes.drain()] if first is not None else []:
-                        dirty = True  # a rejected episode changes nothing, but saving again is harmless
-                        out = on_episode(key, payload)
-                        if out is not None:
-                            made.append(out)
-                # Decisions are committed at once; episodes alone, and retries after a failure, every save_every_s.
-                if (made and not failing) or ((made or dirty) and time.monotonic() - saved_at >= cfg.save_every_s):
-                    failing = not commit()
-                    dirty = dirty and failing
-                    saved_at = time.monotonic()
+                        outbox.dirty = True  # a rejected episode changes nothing, but saving again is harmless
+                        outbox.add(on_episode(key, payload))
+                outbox.tick()
                 if time.monotonic() - reported >= 2.0:
                     reported = time.monotonic()
                     metrics_pub.put(messages.encode(messages.Metrics(
@@ -230,7 +260,7 @@ def run(cfg: TeacherConfig, stop: threading.Event) -> Teacher:
                                 "counts/dropped_inbox": episodes.dropped + episodes.oversized,
                                 "counts/save_errors": faults.count})))
         finally:
-            commit()
+            outbox.commit()
             journal.close()
             token.undeclare()
             log.info("teacher stopped at step %d after %d decisions", teacher.curriculum.step, teacher.decisions)

@@ -477,3 +477,69 @@ def test_bench_teacher_refuses_a_bad_curriculum(procs):
     assert p.wait(60) == 2
     out = procs.log(p)
     assert "curriculum.name must be one of" in out and "Traceback" not in out
+
+
+class FakeJournal:
+    def __init__(self):
+        self.ok = True
+        self.commits: list[list[str]] = []
+
+    def commit(self, state: dict, rows: list[str]) -> bool:
+        if self.ok:
+            self.commits.append(rows)
+        return self.ok
+
+
+class Clock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+def test_a_decision_is_committed_at_once_and_published_after_its_commit():
+    from services.teacher import Outbox
+
+    t, journal, clock, published = teacher(name="online"), FakeJournal(), Clock(), []
+    outbox = Outbox(journal, t, lambda a, d: published.append((a.worker, len(journal.commits))), 1.0, clock)
+    outbox.add(t.on_worker("w0"))
+    outbox.add(None)  # an episode that decided nothing
+    assert outbox.blocked
+    outbox.tick()
+    assert len(journal.commits) == 1 and len(journal.commits[0]) == 1 and published == [("w0", 1)]
+    assert not outbox.blocked
+
+
+def test_a_failed_commit_blocks_new_decisions_and_is_retried_every_save_interval():
+    from services.teacher import Outbox
+
+    t, journal, clock, published = teacher(name="online"), FakeJournal(), Clock(), []
+    outbox = Outbox(journal, t, lambda a, d: published.append(a.worker), 1.0, clock)
+    journal.ok = False
+    outbox.add(t.on_worker("w0"))
+    outbox.tick()
+    assert outbox.blocked and outbox.failing and published == []
+    journal.ok = True
+    clock.t += 0.5
+    outbox.tick()  # a retry waits for the save interval
+    assert outbox.blocked and journal.commits == []
+    clock.t += 0.6
+    outbox.tick()
+    assert not outbox.blocked and not outbox.failing and published == ["w0"] and len(journal.commits) == 1
+
+
+def test_episodes_that_decide_nothing_are_saved_every_save_interval_only():
+    from services.teacher import Outbox
+
+    t, journal, clock = teacher(name="online"), FakeJournal(), Clock()
+    outbox = Outbox(journal, t, lambda a, d: None, 1.0, clock)
+    outbox.dirty = True
+    outbox.tick()
+    assert journal.commits == []
+    clock.t += 1.0
+    outbox.tick()
+    assert journal.commits == [[]] and not outbox.dirty
+    clock.t += 5.0
+    outbox.tick()  # nothing new: nothing saved
+    assert journal.commits == [[]]
