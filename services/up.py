@@ -84,19 +84,38 @@ class UpConfig:
         return Path(self.run_dir or f"runs/{self.run}")
 
 
-# The settings `tscl up` gives its children itself (in _run), and where a user sets them instead
-# (None: nowhere): a value for one of them in a config file would be silently replaced.
-SET_BY_UP = {
-    "learner": {"run": "[up] run", "run_dir": "[up] run_dir", "max_frames": "[up] frames", "mode": "[up] mode",
-                "seed": "[up] seed", "resume": "[up] resume", "zenoh": "[up] listen"},
-    "worker": {"run": "[up] run", "worker_id": None, "envs": "[up] envs_per_worker",
-               "subtask": "[up] subtask", "seed": "[up] seed", "zenoh": "[up] listen"},
-    "teacher": {"run": "[up] run", "run_dir": "[up] run_dir", "resume": "[up] resume", "zenoh": "[up] listen"},
-    "curriculum": {"seed": "[up] seed"},
-    "eval": {"run": "[up] run", "run_dir": "[up] run_dir", "resume": "[up] resume", "eval_every": "[up] eval_every",
-             "episodes": "[up] eval_episodes", "max_frames": "[up] frames", "seed": "[up] seed",
-             "model": "the [model] table", "zenoh": "[up] listen"},
+def _client(up: UpConfig, _: dict) -> ZenohOptions:
+    return ZenohOptions(mode="client", connect=(up.listen,))
+
+
+# The settings `tscl up` gives its children itself, in one table: where a user sets each instead
+# (None: nowhere), and its value from [up] and the child's start (`x`: restart, worker index,
+# model). `check_tables` refuses them in a config file, where they would be silently replaced;
+# `given_by_up` applies them.
+SET_BY_UP: dict[str, dict[str, tuple[str | None, Callable[[UpConfig, dict], Any]]]] = {
+    "learner": {"run": ("[up] run", lambda u, x: u.run), "run_dir": ("[up] run_dir", lambda u, x: str(u.folder)),
+                "max_frames": ("[up] frames", lambda u, x: u.frames), "mode": ("[up] mode", lambda u, x: u.mode),
+                "seed": ("[up] seed", lambda u, x: u.seed), "resume": ("[up] resume", lambda u, x: u.resume or x["restart"]),
+                "zenoh": ("[up] listen", _client)},
+    "worker": {"run": ("[up] run", lambda u, x: u.run), "worker_id": (None, lambda u, x: f"w{x['index']}"),
+               "envs": ("[up] envs_per_worker", lambda u, x: u.envs_per_worker),
+               "subtask": ("[up] subtask", lambda u, x: u.subtask), "seed": ("[up] seed", lambda u, x: u.seed),
+               "zenoh": ("[up] listen", _client)},
+    "teacher": {"run": ("[up] run", lambda u, x: u.run), "run_dir": ("[up] run_dir", lambda u, x: str(u.folder)),
+                "resume": ("[up] resume", lambda u, x: u.resume or x["restart"]), "zenoh": ("[up] listen", _client)},
+    "curriculum": {"seed": ("[up] seed", lambda u, x: u.seed)},
+    "eval": {"run": ("[up] run", lambda u, x: u.run), "run_dir": ("[up] run_dir", lambda u, x: str(u.folder)),
+             "resume": ("[up] resume", lambda u, x: u.resume or x["restart"]),
+             "eval_every": ("[up] eval_every", lambda u, x: u.eval_every),
+             "episodes": ("[up] eval_episodes", lambda u, x: u.eval_episodes),
+             "max_frames": ("[up] frames", lambda u, x: u.frames), "seed": ("[up] seed", lambda u, x: u.seed),
+             "model": ("the [model] table", lambda u, x: x["model"]), "zenoh": ("[up] listen", _client)},
 }
+
+
+def given_by_up(cfg: Any, table: str, up: UpConfig, **x: Any) -> Any:
+    """`cfg` (the config of table `table`) with every setting of SET_BY_UP[table] taken from `up` and `x`."""
+    return dataclasses.replace(cfg, **{key: value(up, x) for key, (_, value) in SET_BY_UP[table].items()})
 
 
 def check_tables(data: dict) -> None:
@@ -106,10 +125,10 @@ def check_tables(data: dict) -> None:
                          "give a zenoh config to tscl router, learner, worker and teacher run apart")
     for table, keys in SET_BY_UP.items():
         for key in data.get(table, {}):
-            if key in keys and keys[key] is None:
+            if key in keys and keys[key][0] is None:
                 raise ValueError(f"{table}.{key} is set by tscl up itself (w0, w1, ...); leave it out")
             if key in keys:
-                raise ValueError(f"{table}.{key} is set by tscl up from {keys[key]}; set that instead")
+                raise ValueError(f"{table}.{key} is set by tscl up from {keys[key][0]}; set that instead")
 
 
 def _child(target: Callable[[Any], Any], cfg: Any, log_path: str) -> None:
@@ -202,25 +221,20 @@ def _run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_c
 
     folder = up.folder
     (folder / run_folder.LOGS).mkdir(parents=True, exist_ok=True)
-    child_zenoh = ZenohOptions(mode="client", connect=(up.listen,))
-    learner_cfg = dataclasses.replace(learner_cfg, run=up.run, run_dir=str(folder), max_frames=up.frames,
-                                      mode=up.mode, seed=up.seed, zenoh=child_zenoh)
+    learner_cfg = given_by_up(learner_cfg, "learner", up, restart=False)
     children = [Child("learner", learner_service.main,
-                      lambda restart: dataclasses.replace(learner_cfg, resume=up.resume or restart))]
+                      lambda restart: given_by_up(learner_cfg, "learner", up, restart=restart))]
     if teacher_cfg is not None:
-        teacher_cfg = dataclasses.replace(teacher_cfg, run=up.run, run_dir=str(folder), zenoh=child_zenoh,
-                                          curriculum=dataclasses.replace(teacher_cfg.curriculum, seed=up.seed))
+        teacher_cfg = given_by_up(teacher_cfg, "teacher", up, restart=False)
+        teacher_cfg = dataclasses.replace(teacher_cfg, curriculum=given_by_up(teacher_cfg.curriculum, "curriculum", up))
         children.append(Child("teacher", teacher_service.main,
-                              lambda restart: dataclasses.replace(teacher_cfg, resume=up.resume or restart)))
+                              lambda restart: given_by_up(teacher_cfg, "teacher", up, restart=restart)))
     if up.eval_every:
-        eval_cfg = dataclasses.replace(eval_cfg or evaluator_service.EvalConfig(), run=up.run, run_dir=str(folder), eval_every=up.eval_every,
-                                       episodes=up.eval_episodes, max_frames=up.frames, seed=up.seed,
-                                       model=learner_cfg.model, zenoh=child_zenoh)
+        eval_cfg = given_by_up(eval_cfg or evaluator_service.EvalConfig(), "eval", up, restart=False, model=learner_cfg.model)
         children.append(Child("evaluator", evaluator_service.main,
-                              lambda restart: dataclasses.replace(eval_cfg, resume=up.resume or restart)))
+                              lambda restart: given_by_up(eval_cfg, "eval", up, restart=restart, model=learner_cfg.model)))
     for i in range(up.workers):
-        wcfg = dataclasses.replace(worker_cfg, run=up.run, worker_id=f"w{i}", envs=up.envs_per_worker,
-                                   subtask=up.subtask, seed=up.seed, zenoh=child_zenoh)
+        wcfg = given_by_up(worker_cfg, "worker", up, index=i)
         children.append(Child(f"w{i}", worker_service.main, lambda restart, c=wcfg: c))
     for name in (run_folder.CONFIG, run_folder.SUMMARY):
         remove_stale_temps(folder / name)  # left by a kill of the last `tscl up` mid-write
