@@ -116,3 +116,13 @@ def connect_to_up(endpoint: str, up: subprocess.Popen, procs: Procs, timeout: fl
     wait_for(connect, timeout, interval=0.5, what="the embedded router")
     assert session is not None, procs.log(up)
     return session
+
+
+class FakeClock:
+    """A clock that moves only when a test moves it (`clock.t += 5`), for the pure state machines."""
+
+    def __init__(self, t: float = 1000.0):
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t

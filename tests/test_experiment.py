@@ -17,7 +17,7 @@ from lab import analysis_plan, run_state, suites
 from lab import experiment as ex
 from lab.time_box import Pace
 from services import settings
-from tests.conftest import alive, children_of, wait_for
+from tests.conftest import FakeClock, alive, children_of, wait_for
 
 B = ["M1S1", "M2S1", "M2S2", "M3S2", "M3S3"]
 
@@ -385,16 +385,8 @@ def test_suites_given_together_run_in_order_and_share_their_runs(procs, tmp_path
     assert run_state.finished(copied, 5000) and run_state.final_evaluated(copied, 3) and log.count("started baseline-s0") == 1
 
 
-class Clock:
-    def __init__(self):
-        self.t = 1000.0
-
-    def __call__(self):
-        return self.t
-
-
 def test_the_time_box_starts_a_run_only_if_its_frames_fit_at_the_measured_rate():
-    clock = Clock()
+    clock = FakeClock()
     assert Pace(None, clock).fits(10**9, dict) == (True, None)  # no time box
     pace = Pace(1.0, clock)  # an hour from now
     assert pace.fits(10**9, dict) == (True, None)  # no rate measured yet: it starts
@@ -416,7 +408,7 @@ def test_the_time_box_starts_a_run_only_if_its_frames_fit_at_the_measured_rate()
 
 
 def test_before_it_measures_a_rate_the_time_box_goes_by_the_runs_finished_before():
-    clock = Clock()
+    clock = FakeClock()
     pace = Pace(1.0, clock, prior=[1000, 3000, 2000, 4000])
     assert pace.fits(3600 * 2000, dict) == (True, 3600)  # the lower median of the prior runs
     assert not pace.fits(3600 * 2000 + 2000, dict)[0]

@@ -10,15 +10,8 @@ import pytest
 from common.rl.model import ModelConfig
 from common.wire import messages as m
 from services.rounds import RolloutCheck, Rounds
+from tests.conftest import FakeClock
 from tests.test_messages import make_rollout
-
-
-class Clock:
-    def __init__(self):
-        self.t = 100.0
-
-    def __call__(self):
-        return self.t
 
 
 def msg(worker: str, version: int, seq: int = 0) -> m.Trajectory:
@@ -28,8 +21,8 @@ def msg(worker: str, version: int, seq: int = 0) -> m.Trajectory:
     return m.Trajectory.from_rollout(r, worker=worker, seq=seq, policy_version=version, subtasks=["M1S1"] * r.num_envs)
 
 
-def make(mode: str, **kw) -> tuple[Rounds, Clock]:
-    clock = Clock()
+def make(mode: str, **kw) -> tuple[Rounds, FakeClock]:
+    clock = FakeClock()
     opts = dict(max_policy_lag=4, max_rollouts=2, round_timeout_s=5.0, clock=clock) | kw
     return Rounds(mode, **opts), clock
 

@@ -17,7 +17,7 @@ from common.curricula.curricula import CurriculumConfig
 from common.runtime import run_folder
 from common.wire import messages, topics
 from services.teacher import Teacher, TeacherConfig
-from tests.conftest import connect_to_up, wait_for
+from tests.conftest import FakeClock, connect_to_up, wait_for
 
 DECISION_FIELDS = {"v", "kind", "teacher_step", "curriculum", "worker", "env", "subtask", "reward", "q", "probs",
                    "frames", "time"}
@@ -490,18 +490,10 @@ class FakeJournal:
         return self.ok
 
 
-class Clock:
-    def __init__(self):
-        self.t = 0.0
-
-    def __call__(self):
-        return self.t
-
-
 def test_a_decision_is_committed_at_once_and_published_after_its_commit():
     from services.teacher import Outbox
 
-    t, journal, clock, published = teacher(name="online"), FakeJournal(), Clock(), []
+    t, journal, clock, published = teacher(name="online"), FakeJournal(), FakeClock(), []
     outbox = Outbox(journal, t, lambda a, d: published.append((a.worker, len(journal.commits))), 1.0, clock)
     outbox.add(t.on_worker("w0"))
     outbox.add(None)  # an episode that decided nothing
@@ -514,7 +506,7 @@ def test_a_decision_is_committed_at_once_and_published_after_its_commit():
 def test_a_failed_commit_blocks_new_decisions_and_is_retried_every_save_interval():
     from services.teacher import Outbox
 
-    t, journal, clock, published = teacher(name="online"), FakeJournal(), Clock(), []
+    t, journal, clock, published = teacher(name="online"), FakeJournal(), FakeClock(), []
     outbox = Outbox(journal, t, lambda a, d: published.append(a.worker), 1.0, clock)
     journal.ok = False
     outbox.add(t.on_worker("w0"))
@@ -532,7 +524,7 @@ def test_a_failed_commit_blocks_new_decisions_and_is_retried_every_save_interval
 def test_episodes_that_decide_nothing_are_saved_every_save_interval_only():
     from services.teacher import Outbox
 
-    t, journal, clock = teacher(name="online"), FakeJournal(), Clock()
+    t, journal, clock = teacher(name="online"), FakeJournal(), FakeClock()
     outbox = Outbox(journal, t, lambda a, d: None, 1.0, clock)
     outbox.dirty = True
     outbox.tick()
