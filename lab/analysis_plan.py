@@ -25,8 +25,6 @@ from pathlib import Path
 
 from common.runtime import run_folder
 
-PLAN_NAME = run_folder.ANALYSIS_PLAN
-LEDGER_NAME = run_folder.PLAN_LEDGER
 STATUSES = ("prospective", "retrospective")
 KINDS = ("better", "matches")
 
@@ -125,7 +123,7 @@ class Plan:
     def validate(self) -> None:
         def check(ok: bool, what: str) -> None:
             if not ok:
-                raise ValueError(f"{PLAN_NAME}: {what}")
+                raise ValueError(f"{run_folder.ANALYSIS_PLAN}: {what}")
 
         check(self.status in STATUSES, f"status must be one of {', '.join(STATUSES)}, got {self.status!r}")
         check(len(self.seeds) > 0 and len(set(self.seeds)) == len(self.seeds) and all(s >= 0 for s in self.seeds),
@@ -159,7 +157,7 @@ class Plan:
             plan = Plan(**{**d, "seen_before": tuple(d["seen_before"]), "seeds": tuple(d["seeds"]),
                            "conditions": tuple(d["conditions"]), "secondary": tuple(d["secondary"]), "tests": tests})
         except (ValueError, KeyError, TypeError) as e:
-            raise ValueError(f"{PLAN_NAME}: not a valid plan ({type(e).__name__}: {e})") from None
+            raise ValueError(f"{run_folder.ANALYSIS_PLAN}: not a valid plan ({type(e).__name__}: {e})") from None
         plan.validate()
         return plan
 
@@ -217,19 +215,19 @@ def default_plan(suite: str, conditions: list[str], seeds: list[int], *, episode
 
 
 def sha256(suite_dir: Path) -> str | None:
-    path = Path(suite_dir) / PLAN_NAME
+    path = Path(suite_dir) / run_folder.ANALYSIS_PLAN
     return hashlib.sha256(path.read_bytes()).hexdigest() if path.exists() else None
 
 
 def read_plan(suite_dir: Path) -> Plan | None:
     """The suite's plan, None if it has none; ValueError if the file is not a valid plan."""
-    path = Path(suite_dir) / PLAN_NAME
+    path = Path(suite_dir) / run_folder.ANALYSIS_PLAN
     return Plan.from_json(path.read_text()) if path.exists() else None
 
 
 def ledger(suite_dir: Path) -> list[dict]:
     """The ledger's entries ({run, finished, plan_sha256}); a line cut short by a crash is skipped."""
-    path = Path(suite_dir) / LEDGER_NAME
+    path = Path(suite_dir) / run_folder.PLAN_LEDGER
     if not path.exists():
         return []
     entries = []
@@ -247,7 +245,7 @@ def write_plan(suite_dir: Path, plan: Plan, *, replace: bool = False) -> Path:
     """Write the plan, and a ledger entry for each run it saw; refused (ValueError) where a plan
     exists and a run has finished under it, or where one exists and `replace` is False."""
     suite_dir = Path(suite_dir)
-    path = suite_dir / PLAN_NAME
+    path = suite_dir / run_folder.ANALYSIS_PLAN
     if path.exists():
         done = ledger(suite_dir)
         if done:
@@ -271,7 +269,7 @@ def record_finished(suite_dir: Path, run_id: str) -> None:
         return
     entry = {"run": run_id, "finished": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
              "plan_sha256": digest}
-    path = Path(suite_dir) / LEDGER_NAME
+    path = Path(suite_dir) / run_folder.PLAN_LEDGER
     cut = path.exists() and path.stat().st_size > 0 and not path.read_bytes().endswith(b"\n")
     with path.open("a") as f:
         f.write(("\n" if cut else "") + json.dumps(entry) + "\n")  # a line cut short by a crash stays apart

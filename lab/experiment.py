@@ -282,13 +282,13 @@ def ensure_analysis_plan(cfg: ExperimentConfig, specs: list[RunSpec]) -> None:
                  f" (after {len(done)} runs had finished: it names them)" if done else "")
     beyond = sorted({s.seed for s in specs} - set(current.seeds))
     if beyond:
-        log.warning("seeds %s are not in %s's seeds: their runs are in no planned test", beyond, analysis_plan.PLAN_NAME)
+        log.warning("seeds %s are not in %s's seeds: their runs are in no planned test", beyond, run_folder.ANALYSIS_PLAN)
     for rid in done:
         done_with(cfg, rid)
     changed = analysis_plan.changed_after(cfg.suite_dir)
     if changed:
         log.warning("%s changed after %d runs had finished (%s): its analysis is exploratory",
-                    analysis_plan.PLAN_NAME, len(changed), ", ".join(changed[:5]))
+                    run_folder.ANALYSIS_PLAN, len(changed), ", ".join(changed[:5]))
 
 
 def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) -> int:

@@ -114,17 +114,17 @@ def suite_plan(suite_dir: Path, suite: dict) -> tuple[analysis_plan.Plan, str]:
         episodes = next((r["options"]["eval_episodes"] for r in suite["runs"] if (r.get("options") or {}).get("eval_episodes")), 1)
         plan = analysis_plan.default_plan(suite["suite"], [c["name"] for c in suite["conditions"]], seeds,
                                           episodes_per_point=episodes, final_episodes=0, status="retrospective")
-        return plan, (f"**Exploratory**: this folder has no {analysis_plan.PLAN_NAME}; the project's default plan "
+        return plan, (f"**Exploratory**: this folder has no {run_folder.ANALYSIS_PLAN}; the project's default plan "
                       "is applied after the data.")
     seen = f"; {len(plan.seen_before)} runs had finished when it was written" if plan.seen_before else ""
-    header = (f"Plan: [{analysis_plan.PLAN_NAME}]({analysis_plan.PLAN_NAME}), {plan.status}, written {plan.written}{seen}; "
+    header = (f"Plan: [{run_folder.ANALYSIS_PLAN}]({run_folder.ANALYSIS_PLAN}), {plan.status}, written {plan.written}{seen}; "
               f"seeds {', '.join(map(str, plan.seeds))}; margin ±{plan.margin:g}.")
     changed = analysis_plan.changed_after(suite_dir)
     if changed:
         return plan, header + (f" **Exploratory**: the plan changed after {len(changed)} runs had finished under it "
                                f"({', '.join(changed[:5])}{', ...' if len(changed) > 5 else ''}); these are not the "
                                "planned verdicts.")
-    return plan, header + f" Every run finished under it as it is now ({analysis_plan.LEDGER_NAME})."
+    return plan, header + f" Every run finished under it as it is now ({run_folder.PLAN_LEDGER})."
 
 
 def plan_values(suite: dict) -> dict[str, dict[str, dict[int, float]]]:

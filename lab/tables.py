@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lab import analysis_plan, stats
+from common.runtime import run_folder
+from lab import stats
 from lab.findings import findings_markdown, judge, side_name
 from lab.suite_data import (
     SHARE_BINS,
@@ -164,7 +165,7 @@ def plan_commit(suite_dir: Path) -> str | None:
     import subprocess
 
     try:
-        out = subprocess.run(["git", "log", "--diff-filter=A", "--format=%h", "--", analysis_plan.PLAN_NAME],
+        out = subprocess.run(["git", "log", "--diff-filter=A", "--format=%h", "--", run_folder.ANALYSIS_PLAN],
                              cwd=suite_dir, capture_output=True, text=True, timeout=30)
     except (OSError, subprocess.TimeoutExpired):
         return None
@@ -184,7 +185,7 @@ def findings_summary(folder: Path) -> str:
         labels = {c["name"]: c["label"] for c in suite["conditions"]}
         exploratory = "Exploratory" in suite["plan_header"]
         commit = plan_commit(suite_dir) or "not committed"
-        where = f"[{plan.status}, {commit}]({os.path.relpath(suite_dir / analysis_plan.PLAN_NAME, folder)})"
+        where = f"[{plan.status}, {commit}]({os.path.relpath(suite_dir / run_folder.ANALYSIS_PLAN, folder)})"
         for r in judge(plan, plan_values(suite)[plan.primary]):
             effects = "; ".join(
                 f"vs {side_name(c['than'], labels)}: {c['diff'].diff:+.3f} [{c['diff'].lo:+.3f}, {c['diff'].hi:+.3f}], "

@@ -1,13 +1,8 @@
 """The learner: trajectories in, A2C updates, weights and metrics out (docs/architecture.md).
 
-Wiring only: the maths lives in `common.rl.a2c` behind `common.agent.training.Trainer`.
-- sync: one rollout from every live worker at the current version per update (true A2C);
-  a worker that does not deliver within `round_timeout_s` of the round's first rollout is
-  left out of that round, so a dead worker never stalls training.
-- pipelined: rounds like sync, but of rollouts made one version back (each worker collects its
-  next rollout while the learner updates on its last one); V-trace corrects the lag of one.
-- async: train on whatever has arrived, V-trace corrects the policy lag, rollouts more than
-  `max_policy_lag` versions old are dropped and counted.
+Wiring only: the maths lives in `common.rl.a2c` behind `common.agent.training.Trainer`, and the
+rules of what an update trains on (sync, pipelined and async rounds, policy lag) in
+`services.rounds`.
 """
 
 from __future__ import annotations

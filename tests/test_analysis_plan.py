@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from common.runtime import run_folder
 from lab import analysis_plan as ap
 from lab import experiment as ex
 from lab import suites
@@ -57,7 +58,7 @@ def test_a_plan_is_frozen_once_a_run_has_finished_under_it(tmp_path):
     with pytest.raises(ValueError, match="frozen: 1 runs have finished under it"):
         ap.write_plan(tmp_path, make("ordering"), replace=True)
     # An edit by hand is caught by the digest: the runs finished before it are named.
-    path = tmp_path / ap.PLAN_NAME
+    path = tmp_path / run_folder.ANALYSIS_PLAN
     path.write_text(path.read_text().replace('"margin": 0.025', '"margin": 0.05'))
     assert ap.changed_after(tmp_path) == ["anti-s3"]
 
@@ -65,7 +66,7 @@ def test_a_plan_is_frozen_once_a_run_has_finished_under_it(tmp_path):
 def test_a_retrospective_plan_notes_the_runs_it_saw_and_a_cut_ledger_line_is_skipped(tmp_path):
     ap.write_plan(tmp_path, make("trajectory", status="retrospective", seen_before=("A-s0", "B-s0")))
     assert [e["run"] for e in ap.ledger(tmp_path)] == ["A-s0", "B-s0"]
-    with (tmp_path / ap.LEDGER_NAME).open("a") as f:
+    with (tmp_path / run_folder.PLAN_LEDGER).open("a") as f:
         f.write('{"run": "C-s0", "plan_sh')  # a crash mid-line
     ap.record_finished(tmp_path, "C-s0")
     assert [e["run"] for e in ap.ledger(tmp_path)] == ["A-s0", "B-s0", "C-s0"]
@@ -79,6 +80,6 @@ def test_experiment_writes_the_plan_before_its_first_run_naming_what_had_finishe
     plan = ap.read_plan(tmp_path / "ordering")
     assert plan.seeds == (0, 1) and plan.episodes_per_point == 8 and plan.seen_before == ()
     assert plan.status == "prospective" and ap.ledger(tmp_path / "ordering") == []
-    before = (tmp_path / "ordering" / ap.PLAN_NAME).read_bytes()
+    before = (tmp_path / "ordering" / run_folder.ANALYSIS_PLAN).read_bytes()
     ex.ensure_analysis_plan(cfg, specs)  # a plan in place is kept as it is
-    assert (tmp_path / "ordering" / ap.PLAN_NAME).read_bytes() == before
+    assert (tmp_path / "ordering" / run_folder.ANALYSIS_PLAN).read_bytes() == before

@@ -13,9 +13,9 @@ from minigrid.core.world_object import Door
 
 from common.env.encoding import ROOM_FURNITURE, ROOM_TYPES
 from common.env.household import HouseholdEnv
-from common.env.things import HouseholdObject
 from common.env.missions import ROOM_WORDS, TEMPLATES
 from common.env.subtasks import DEFAULT_GRID
+from common.env.things import HouseholdObject
 
 SEEDS = range(500)
 M3_LEVELS = ["M3S1", "M3S2", "M3S3"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from common.runtime import run_folder
 from lab import analysis_plan, findings, suite_data, suites, tables
 from tests.test_plots import make_suite
 
@@ -122,7 +123,7 @@ def test_a_plan_changed_after_a_run_finished_makes_the_analysis_exploratory(tmp_
     suite_dir = planned_suite(tmp_path, "ordering", {"baseline": 0.5, "regular": 0.3, "anti": 0.5, "random": 0.3})
     analysis_plan.record_finished(suite_dir, "anti-s0")
     assert "Exploratory" not in tables.results_markdown(suite_data.load_suite(suite_dir))
-    path = suite_dir / analysis_plan.PLAN_NAME
+    path = suite_dir / run_folder.ANALYSIS_PLAN
     path.write_text(path.read_text().replace('"margin": 0.025', '"margin": 0.04'))
     table = tables.results_markdown(suite_data.load_suite(suite_dir))
     assert "**Exploratory**: the plan changed after 1 runs had finished under it (anti-s0)" in table
