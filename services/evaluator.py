@@ -9,8 +9,9 @@ and appended to `<run_dir>/eval.csv` and `eval.jsonl`, keyed by the learner fram
 weights evaluated.
 
 Marks are found on arrival: zenoh's callback looks at each weights payload's frames and
-queues only the first one at or past the next mark (`MarkGate`), so neither a slow evaluation
-nor a starved main loop makes a mark disappear: it is evaluated late, on its own weights.
+queues only the first one at or past the next mark, so neither a slow evaluation nor a starved
+main loop makes a mark disappear: it is evaluated late, on its own weights (the rules are
+`services.marks`).
 The episodes run in a child process under SCHED_IDLE (else at a higher nice value) with one
 torch thread, so that training keeps the CPU and evaluation uses what it leaves idle; this
 process, which talks to zenoh, only relays (niced; a starved relay would stall zenoh).
@@ -27,7 +28,6 @@ Metrics (docs/metrics), per subtask S:
 
 from __future__ import annotations
 
-import collections
 import json
 import logging
 import os
@@ -37,17 +37,15 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import msgpack
-
 from common.rl.model import ModelConfig
 from common.runtime import run_folder
 from common.runtime.lifecycle import lower_priority
 from common.wire import messages, topics
 from common.wire.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session
+from services.marks import Backlog, MarkGate, frames_of, next_mark
 
 log = logging.getLogger("tscl.evaluator")
 
-"""Weights set aside for a mark, kept until evaluated so that a restart (--resume) loses no mark."""
 POLICIES = ("greedy", "sampled")
 
 
@@ -124,13 +122,6 @@ class EvalConfig:
             f"eval/{s}/{m}_{p}" for s in self.subtasks for p in self.policies for m in ("success", "return", "length")))
 
 
-def next_mark(frames: int, every: int, budget: int = 0) -> int:
-    """The next frame count to evaluate at: the first multiple of `every` strictly above `frames`,
-    or the budget (max_frames) where that comes first, so that the final weights are always a mark."""
-    mark = (frames // every + 1) * every
-    return min(mark, budget) if frames < budget else mark
-
-
 def last_evaluated(run_dir: Path) -> int | None:
     """Frames of the last complete row of eval.jsonl (the rows' source of truth), None if there is none."""
     from common.runtime.runlog import last_row
@@ -155,51 +146,6 @@ def evaluate_weights(cfg: EvalConfig, weights: messages.Weights) -> dict[str, fl
             values[f"eval/{s}/return_{p}"] = r["mean_return"]
             values[f"eval/{s}/length_{p}"] = r["mean_length"]
     return values
-
-
-def _frames_of(payload: bytes) -> int | None:
-    """A cheap look at a weights payload's frames (0.05 ms against 2 ms for a full decode).
-
-    Only weights that reach the next mark are then decoded and validated in full; a payload
-    skipped on this look is never used, so nothing unvalidated reaches an evaluation.
-    """
-    try:
-        frames = msgpack.unpackb(payload, raw=False).get("frames")
-    except Exception:  # garbage: the full decode names the problem
-        return None
-    return frames if isinstance(frames, int) and not isinstance(frames, bool) else None
-
-
-class MarkGate:
-    """Decides on arrival, in zenoh's callback, which weights payloads reach the main loop.
-
-    It lets through the first payload at or past its mark and moves the mark past it, so every
-    mark gets its own weights however long the main loop is kept from running (with only the
-    newest weights kept, one message could pass two marks and one would be lost). Payloads whose
-    frames cannot be read pass too: the full decode names what is wrong with them.
-    """
-
-    def __init__(self, mark: int, every: int, budget: int = 0):
-        self.every = every
-        self.budget = budget
-        self._mark = mark
-        self._lock = threading.Lock()
-
-    def __call__(self, payload: bytes) -> bool:
-        frames = _frames_of(payload)
-        if frames is None:
-            return True
-        with self._lock:
-            if frames < self._mark:
-                return False
-            self._mark = next_mark(frames, self.every, self.budget)
-            return True
-
-    def reset(self, mark: int) -> None:
-        """Wait for `mark` from now on: the main loop's own mark, after weights set aside on disk
-        were taken back, or after a payload let through failed its full decode (its frames were not to be trusted)."""
-        with self._lock:
-            self._mark = mark
 
 
 def _evaluations(cfg: EvalConfig, conn) -> None:
@@ -277,62 +223,76 @@ class _EvalProcess:
             self.proc.join(5)
 
 
+class _SetAside:
+    """Weights kept for a mark, on disk until evaluated, so that a restart (--resume) loses no mark."""
+
+    def __init__(self, run_dir: Path, faults):
+        from common.runtime.checkpoint import remove_stale_temps
+
+        self.folder, self.faults = run_dir / run_folder.EVAL_PENDING, faults
+        self.folder.mkdir(parents=True, exist_ok=True)
+        remove_stale_temps(self.folder / "*")  # left by a kill mid-save: this process is their only writer
+
+    def path(self, frames: int) -> Path:
+        return self.folder / f"{frames:015d}.msgpack"
+
+    def save(self, frames: int, payload: bytes) -> None:
+        from common.runtime.checkpoint import write_atomic
+
+        # On a full disk the mark is still evaluated, but a restart before then loses it.
+        self.faults.attempt(self.path(frames), write_atomic, self.path(frames), payload)
+
+    def forget(self, frames: int) -> None:
+        # Left on a read-only disk: --resume skips it, being at or below the last row.
+        self.faults.attempt(self.path(frames), self.path(frames).unlink, True)
+
+    def saved(self) -> list[Path]:
+        return sorted(self.folder.glob("*.msgpack"))
+
+
 def run(cfg: EvalConfig, stop: threading.Event) -> int:
     """Evaluate at every mark until stopped (or past max_frames); returns the evaluations made."""
-    from common.runtime.checkpoint import DiskFaults, remove_stale_temps, write_atomic
+    from common.runtime.checkpoint import DiskFaults
     from common.runtime.runlog import RunLog
 
     run_dir = Path(cfg.run_dir)
     # Rows at or below the last kept frames are never written again: evaluation resumes at the next mark.
     done = last_evaluated(run_dir) if cfg.resume else None
-    mark = 0 if done is None else next_mark(done, cfg.eval_every, cfg.max_frames)
+    backlog = Backlog(0 if done is None else next_mark(done, cfg.eval_every, cfg.max_frames), cfg.eval_every, cfg.max_frames)
     faults = DiskFaults(log)
     runlog = RunLog(run_dir, run_folder.EVAL, cfg.columns(), faults, tensorboard=cfg.tensorboard, tb_every=0.0)
     rejections = Rejections(log)
-    gate = MarkGate(mark, cfg.eval_every, cfg.max_frames)
+    gate = MarkGate(backlog.mark, cfg.eval_every, cfg.max_frames)
     # One payload per mark at most: the queue only grows if the main loop is starved for many marks.
     inbox = Inbox(64, cfg.max_message_bytes, accept=gate)
-    pending: collections.deque[tuple[messages.Weights, bytes]] = collections.deque()  # marks not yet evaluated
     check = _check_shapes(cfg.model)
-    final = False
-    pending_dir = run_dir / run_folder.EVAL_PENDING
-    pending_dir.mkdir(parents=True, exist_ok=True)
-    remove_stale_temps(pending_dir / "*")  # left by a kill mid-save: this process is their only writer
+    aside = _SetAside(run_dir, faults)
 
     def take(key: str, payload: bytes, saved: bool = False) -> None:
         """Keep weights that reach the next mark (on disk too, until evaluated)."""
-        nonlocal mark, final
-        frames = _frames_of(payload)
-        if frames is not None and frames < mark:
+        if not backlog.reaches(frames_of(payload)):
             return
         w = decode_or_count(payload, key, messages.Weights, rejections, check)
         if w is None:
-            gate.reset(mark)
-            return
-        if w.frames < mark:
-            return
-        if not saved:  # on a full disk the mark is still evaluated, but a restart before then loses it
-            path = pending_dir / f"{w.frames:015d}.msgpack"
-            faults.attempt(path, write_atomic, path, payload)
-        pending.append((w, payload))
-        mark = next_mark(w.frames, cfg.eval_every, cfg.max_frames)
-        final = bool(cfg.max_frames) and w.frames >= cfg.max_frames
+            gate.reset(backlog.mark)
+        elif backlog.reaches(w.frames):
+            if not saved:
+                aside.save(w.frames, payload)
+            backlog.keep(w, payload)
 
-    for path in sorted(pending_dir.glob("*.msgpack")):
-        kept = len(pending)
+    for path in aside.saved():
+        kept = len(backlog)
         if cfg.resume:
             take(str(path), path.read_bytes(), saved=True)
-        if len(pending) == kept:
+        if len(backlog) == kept:
             path.unlink()  # not resuming, not valid, or not past the last row: done with
     if cfg.max_frames and done is not None and done >= cfg.max_frames:
         log.info("the budget's point (%d frames) is evaluated already: nothing left to evaluate", done)
         runlog.close()
         return 0
-    gate.reset(mark)
+    gate.reset(backlog.mark)
 
     child = _EvalProcess(cfg, lowered=True)
-    busy: messages.Weights | None = None
-    busy_payload = b""
     evaluations, t0, cpu_total = 0, 0.0, 0.0
     with open_session(cfg.zenoh) as session:
         pub = session.declare_publisher(topics.metrics(cfg.run, "eval"))
@@ -343,42 +303,35 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
             if reply.ok is not None:
                 inbox(reply.ok)
         log.info("evaluator up: %s on %s, %d episodes each, every %d frames from %d",
-                 "/".join(cfg.policies), ", ".join(cfg.subtasks), cfg.episodes, cfg.eval_every, mark)
+                 "/".join(cfg.policies), ", ".join(cfg.subtasks), cfg.episodes, cfg.eval_every, backlog.mark)
         try:
-            while not stop.is_set():
+            while not stop.is_set() and not backlog.over:
                 item = inbox.get(timeout=0.05)
-                if item is not None and not final:
+                if item is not None and not backlog.final:
                     take(*item)
-                    if final and child.priority != "unchanged" and (busy is not None or len(pending) > 1):
+                    if backlog.final and child.priority != "unchanged" and len(backlog) > 1:
                         # Training is over: nothing left to protect, so the backlog runs at this process's priority.
-                        log.info("training is over: %d evaluations left, no longer under %s",
-                                 len(pending) + (busy is not None), child.priority)
+                        log.info("training is over: %d evaluations left, no longer under %s", len(backlog), child.priority)
                         child.close(now=True)
-                        if busy is not None:
-                            pending.appendleft((busy, busy_payload))
-                            busy = None
+                        backlog.requeue()
                         child = _EvalProcess(cfg, lowered=False)
-                if busy is None and pending:
-                    busy, busy_payload = pending.popleft()
-                    child.submit(busy_payload)
+                payload = backlog.start()
+                if payload is not None:
+                    child.submit(payload)
                     t0 = time.monotonic()
-                elif busy is None and final:
-                    break
-                result = child.result() if busy is not None else None
+                result = child.result() if backlog.busy is not None else None
                 if result is not None:
-                    values, cpu_s = result
-                    row = {"frames": busy.frames, "version": busy.version, "time": time.time(), **values}
-                    runlog.write(busy.frames, row)
-                    pub.put(messages.encode(messages.Metrics(source="eval", version=busy.version, frames=busy.frames,
+                    w, (values, cpu_s) = backlog.finish(), result
+                    row = {"frames": w.frames, "version": w.version, "time": time.time(), **values}
+                    runlog.write(w.frames, row)
+                    pub.put(messages.encode(messages.Metrics(source="eval", version=w.version, frames=w.frames,
                                                              time=row["time"], values=values)))
                     evaluations += 1
                     cpu_total += cpu_s
-                    log.info("frames %d (version %d): %s in %.1f s (%.1f CPU-s); %d waiting", busy.frames, busy.version,
+                    log.info("frames %d (version %d): %s in %.1f s (%.1f CPU-s); %d waiting", w.frames, w.version,
                              "  ".join(f"{k.split('/', 2)[2]} {v:.3f}" for k, v in values.items() if "length" not in k),
-                             time.monotonic() - t0, cpu_s, len(pending))
-                    done_path = pending_dir / f"{busy.frames:015d}.msgpack"  # left on a read-only disk: --resume skips it
-                    faults.attempt(done_path, done_path.unlink, True)
-                    busy = None
+                             time.monotonic() - t0, cpu_s, len(backlog))
+                    aside.forget(w.frames)
                 child.check_alive()
         finally:
             child.close()

@@ -12,7 +12,8 @@ import msgpack
 import pytest
 
 from common.wire import messages, topics
-from services.evaluator import EvalConfig, MarkGate, last_evaluated, next_mark
+from services.evaluator import EvalConfig, last_evaluated
+from services.marks import Backlog, MarkGate, next_mark
 from tests.conftest import connect_to_up
 
 
@@ -73,6 +74,48 @@ def test_the_gate_lets_unreadable_payloads_through_and_can_be_reset():
     assert not gate(_weights_at(600))
     gate.reset(500)  # what the evaluator does when that payload fails its decode: no mark is lost to it
     assert gate(_weights_at(600)) and not gate(_weights_at(700)) and gate(_weights_at(750))
+
+
+def _w(frames: int, version: int = 0) -> messages.Weights:
+    return messages.make_weights(version, frames, {}, sync=True)
+
+
+def test_the_backlog_keeps_one_weights_per_mark_in_order():
+    backlog = Backlog(0, 250)
+    assert backlog.reaches(0) and backlog.reaches(None)  # unknown frames: decode to see
+    backlog.keep(_w(0), b"a")
+    assert not backlog.reaches(130) and backlog.reaches(260) and backlog.mark == 250
+    backlog.keep(_w(260), b"b")
+    backlog.keep(_w(520), b"c")
+    assert len(backlog) == 3 and backlog.mark == 750
+    with pytest.raises(ValueError, match="do not reach the mark 750"):
+        backlog.keep(_w(700), b"x")
+    assert backlog.start() == b"a" and backlog.start() is None  # one evaluation at a time
+    assert len(backlog) == 3 and backlog.finish().frames == 0
+    assert backlog.start() == b"b" and backlog.finish().frames == 260 and len(backlog) == 1
+    with pytest.raises(RuntimeError):
+        backlog.finish()
+
+
+def test_the_backlog_is_over_once_the_budget_point_is_evaluated():
+    backlog = Backlog(3000, 500, budget=3100)
+    backlog.keep(_w(3050), b"a")
+    assert not backlog.final and backlog.mark == 3100
+    backlog.keep(_w(3120), b"b")
+    assert backlog.final and not backlog.reaches(10**9) and not backlog.over  # takes nothing more
+    assert backlog.start() == b"a"
+    backlog.requeue()  # the evaluation process was restarted: the same weights go first again
+    assert backlog.start() == b"a" and backlog.finish().frames == 3050
+    assert backlog.start() == b"b" and not backlog.over
+    backlog.finish()
+    assert backlog.over and backlog.start() is None
+
+
+def test_a_budget_of_zero_never_ends_the_backlog():
+    backlog = Backlog(0, 100)
+    for f in (0, 100, 10**12):
+        backlog.keep(_w(f), b"")
+    assert not backlog.final
 
 
 @pytest.mark.parametrize("kwargs, message", [
