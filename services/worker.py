@@ -2,9 +2,8 @@
 
 Wiring only: environments and rollout collection live in `common.rl.rollout`, acting in
 `common.agent.policy`. Each weights message says how the learner trains: the rollout length, and
-whether it runs rounds. With rounds (sync) the worker waits for the next weights version after
-each rollout, for at most `sync_wait_s`; pipelined, it skips that wait once after it starts,
-so from then on it collects a rollout while the learner trains on its previous one.
+whether it runs rounds; `Following` turns that into when the worker waits (for at most
+`sync_wait_s`) for newer weights.
 """
 
 from __future__ import annotations
@@ -68,6 +67,33 @@ class WorkerConfig:
         grid_or_default(self.grid_file).get(self.subtask)  # a bad id fails here, naming the allowed ones
 
 
+class Following:
+    """The weights a worker acts with, and whether it waits for newer ones after a rollout.
+
+    The weights message says how the learner trains: with rounds (sync) the worker waits for the
+    next version after each rollout; pipelined, it skips that wait once, after its first rollout,
+    and so stays one rollout ahead of the learner from then on. Async never waits.
+    """
+
+    def __init__(self):
+        self.weights: messages.Weights | None = None
+        self.sent = 0
+
+    def check(self, w: messages.Weights) -> None:
+        # The learner's versions never go backwards (it resumes from its high-water mark), so an
+        # older version is a replay, or a learner restarted without --resume.
+        if self.weights is not None and w.version < self.weights.version:
+            raise ValueError(f"weights version {w.version} is older than the current {self.weights.version}")
+
+    def adopt(self, w: messages.Weights) -> None:
+        self.weights = w
+
+    def sent_one(self) -> bool:
+        """A rollout was published: True if the worker now waits for the next weights version."""
+        self.sent += 1
+        return self.weights.sync and not (self.weights.pipeline and self.sent == 1)
+
+
 def run(cfg: WorkerConfig, stop: threading.Event) -> int:
     """Collect and publish until stopped; returns the frames collected."""
     from common.agent.policy import Policy
@@ -81,24 +107,20 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
     rejections = Rejections(log)
     weights_inbox = Inbox(1, cfg.max_message_bytes)  # only the newest weights matter
     assign_inbox = Inbox(4096, 64 * 1024)
-    adopted: list[messages.Weights] = []  # the last weights taken: they also say how the learner trains
-    cpu = CpuSplit()
+    following, cpu = Following(), CpuSplit()
 
     def check_weights(w: messages.Weights) -> None:
-        # The learner's versions never go backwards (it resumes from its high-water mark), so an
-        # older version is a replay, or a learner restarted without --resume.
-        if w.version < policy.version:
-            raise ValueError(f"weights version {w.version} is older than the current {policy.version}")
+        following.check(w)
         policy.load(w)  # validates names and shapes against our model too
-        adopted[:] = [w]
+        following.adopt(w)
 
     def check_assignment(a: messages.Assignment) -> None:
         grid.get(a.subtask)
         if a.worker != cfg.worker_id or a.env >= cfg.envs:
             raise ValueError(f"assignment for {a.worker} slot {a.env} does not fit this worker ({cfg.envs} slots)")
 
-    def take_weights(timeout: float) -> bool:
-        """Adopt the newest weights that arrived within `timeout`; True if the version changed."""
+    def take_weights(timeout: float) -> None:
+        """Adopt the newest weights that arrive within `timeout` (at once if some are waiting)."""
         before = (policy.version, policy.checksum)
         deadline = time.monotonic() + timeout
         while not stop.is_set():
@@ -107,10 +129,9 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
                 with cpu.phase("receive"):
                     decode_or_count(item[1], item[0], messages.Weights, rejections, check_weights)
             if (policy.version, policy.checksum) != before or time.monotonic() >= deadline:
-                break
-        return (policy.version, policy.checksum) != before
+                return
 
-    frames = seq = episodes = 0
+    frames = episodes = 0
     memory = policy.initial_memory(cfg.envs)  # each slot's recurrent state, carried across rollouts (None: memoryless)
     with open_session(cfg.zenoh) as session:
         session.declare_subscriber(topics.weights(cfg.run), weights_inbox)
@@ -120,7 +141,7 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
         metrics_pub = session.declare_publisher(topics.worker_metrics(cfg.run, cfg.worker_id))
         token = session.liveliness().declare_token(topics.alive(cfg.run, "worker", cfg.worker_id))
         log.info("worker %s up (pid %d) with %d envs; waiting for weights", cfg.worker_id, os.getpid(), cfg.envs)
-        while policy.version < 0 and not stop.is_set():
+        while following.weights is None and not stop.is_set():
             for reply in session.get(topics.weights(cfg.run), timeout=1.0):
                 if reply.ok is not None:
                     decode_or_count(reply.ok.payload.to_bytes(), str(reply.ok.key_expr), messages.Weights, rejections, check_weights)
@@ -146,25 +167,21 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
                         if a is not None:
                             slots.assign(a.env, a.subtask)
                 subtasks = list(slots.subtask)
-                learner = adopted[0]  # present: the loop starts once weights have come
                 with cpu.phase("collect"):
-                    rollout, ended, memory = collect(slots, policy, learner.frames_per_env, memory)
+                    rollout, ended, memory = collect(slots, policy, following.weights.frames_per_env, memory)
                 with cpu.phase("send"):
                     traj_pub.put(messages.encode(messages.Trajectory.from_rollout(
-                        rollout, worker=cfg.worker_id, seq=seq, policy_version=policy.version, subtasks=subtasks)))
+                        rollout, worker=cfg.worker_id, seq=following.sent, policy_version=policy.version, subtasks=subtasks)))
                     for e in ended:
-                        episode_pub.put(messages.encode(messages.Episode(
-                            worker=cfg.worker_id, env=e.env, subtask=e.subtask, ret=e.ret, success=e.success,
-                            length=e.length, seed=e.seed, policy_version=policy.version, outcome=e.outcome)))
-                seq += 1
+                        episode_pub.put(messages.encode(messages.Episode.from_end(
+                            e, worker=cfg.worker_id, policy_version=policy.version)))
                 frames += rollout.frames
                 episodes += len(ended)
                 if time.monotonic() - reported >= 2.0:
-                    reported = time.monotonic()
-                    fps = report()
-                    if seq % 200 < 2:
+                    reported, fps = time.monotonic(), report()
+                    if following.sent % 200 < 2:
                         log.info("%d frames, %.0f frames/s, version %d, %d rejected", frames, fps, policy.version, rejections.total)
-                if learner.sync and not (learner.pipeline and seq == 1):
+                if following.sent_one():
                     take_weights(cfg.sync_wait_s)
             if frames:
                 report()  # the last figures, for whoever reads the run's end (tscl bench worker)

@@ -1,4 +1,5 @@
-"""The learner's batching rules (services.rounds), driven without a network or a clock."""
+"""The round rules: the learner's batching (services.rounds) and a worker's waiting for weights
+(services.worker.Following), driven without a network or a clock."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import pytest
 from common.rl.model import ModelConfig
 from common.wire import messages as m
 from services.rounds import RolloutCheck, Rounds
+from services.worker import Following
 from tests.conftest import FakeClock
 from tests.test_messages import make_rollout
 
@@ -109,3 +111,27 @@ def test_a_replayed_rollout_is_refused_and_only_the_last_ones_are_remembered():
     check(msg("w1", 1))
     check(msg("w1", 2))
     check(msg("w0", 1, seq=0))  # forgotten by now
+
+
+def _weights(version: int, mode: str) -> m.Weights:
+    return m.make_weights(version, 0, {}, mode != "async", pipeline=mode == "pipelined", frames_per_env=5)
+
+
+@pytest.mark.parametrize("mode, waits", [
+    ("sync", [True, True, True]),  # every rollout waits for the next version
+    ("pipelined", [False, True, True]),  # one rollout ahead: the first one does not wait
+    ("async", [False, False, False]),
+])
+def test_a_worker_waits_for_new_weights_as_the_learners_mode_says(mode, waits):
+    following = Following()
+    following.adopt(_weights(0, mode))
+    assert [following.sent_one() for _ in waits] == waits and following.sent == 3
+
+
+def test_a_worker_refuses_weights_older_than_its_own():
+    following = Following()
+    following.check(_weights(5, "sync"))  # the first ones: any version
+    following.adopt(_weights(5, "sync"))
+    following.check(_weights(5, "sync"))  # the same version again (a rebroadcast) is fine
+    with pytest.raises(ValueError, match="weights version 4 is older than the current 5"):
+        following.check(_weights(4, "sync"))

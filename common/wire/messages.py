@@ -22,7 +22,7 @@ from typing import Any, Callable, ClassVar
 import msgpack
 import numpy as np
 
-from common.rl.rollout import Rollout
+from common.rl.rollout import EpisodeEnd, Rollout
 from common.wire import topics
 
 SCHEMA_VERSION = 2
@@ -315,6 +315,10 @@ class Episode(Message):
     seed: int = _wire(_int(), "reset seed (training range)")
     policy_version: int = _wire(_int(), "weights version at the episode's end")
     outcome: str = _wire(_text(32), "success | wrong_object | wrong_appliance | timeout")
+
+    @classmethod
+    def from_end(cls, e: EpisodeEnd, *, worker: str, policy_version: int) -> Episode:
+        return cls(worker=worker, policy_version=policy_version, **dataclasses.asdict(e))
 
 
 @dataclass(frozen=True, kw_only=True)
