@@ -154,6 +154,33 @@ class Child:
     next_start: float = 0.0
 
 
+class Supervisor:
+    """When a child that exited starts again: after 1, 2, 4, ... up to 30 s, at most `max_restarts`
+    times. The learner and the evaluator exiting with 0 is their end (budget reached), not a crash."""
+
+    ENDS_BY_ITSELF = ("learner", "evaluator")
+
+    def __init__(self, max_restarts: int, clock: Callable[[], float] = time.monotonic):
+        self.max_restarts, self.clock = max_restarts, clock
+
+    def check(self, child: Child, exitcode: int | None) -> str:
+        """One look at a child: "running", "ended", "give up", "scheduled" (a restart is now due at
+        child.next_start), "waiting" (for it) or "restart" (start it again now)."""
+        if exitcode is None:
+            return "running"
+        if child.name in self.ENDS_BY_ITSELF and exitcode == 0:
+            return "ended"
+        if child.next_start == 0.0:
+            if child.restarts >= self.max_restarts:
+                return "give up"
+            child.next_start = self.clock() + min(30.0, 2.0**child.restarts)
+            return "scheduled"
+        if self.clock() < child.next_start:
+            return "waiting"
+        child.restarts, child.next_start = child.restarts + 1, 0.0
+        return "restart"
+
+
 class Progress:
     """What the display shows, fed from the router session's subscribers."""
 
@@ -189,6 +216,7 @@ class Progress:
                 "return": sum(r for _, r in self.recent) / n if n else 0.0,
                 "loss": self.learner.get("losses/total", 0.0),
                 "entropy": self.learner.get("charts/entropy", 0.0),
+                "rejected": self.rejections.total,  # bad episodes or learner metrics seen by the display
             }
 
 
@@ -216,101 +244,105 @@ def run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_cf
         return _run(up, learner_cfg, worker_cfg, stop, teacher_cfg, eval_cfg)
 
 
-def _run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_cfg, eval_cfg) -> int:
-    from common.runtime.checkpoint import remove_stale_temps, write_atomic
-
-    folder = up.folder
-    (folder / run_folder.LOGS).mkdir(parents=True, exist_ok=True)
-    learner_cfg = given_by_up(learner_cfg, "learner", up, restart=False)
+def _children(up: UpConfig, learner_cfg, worker_cfg, teacher_cfg, eval_cfg) -> list[Child]:
+    """The learner first, then the teacher and the evaluator if the run has them, then the workers;
+    each with what `tscl up` sets in its config (SET_BY_UP)."""
     children = [Child("learner", learner_service.main,
                       lambda restart: given_by_up(learner_cfg, "learner", up, restart=restart))]
     if teacher_cfg is not None:
-        teacher_cfg = given_by_up(teacher_cfg, "teacher", up, restart=False)
         teacher_cfg = dataclasses.replace(teacher_cfg, curriculum=given_by_up(teacher_cfg.curriculum, "curriculum", up))
         children.append(Child("teacher", teacher_service.main,
                               lambda restart: given_by_up(teacher_cfg, "teacher", up, restart=restart)))
     if up.eval_every:
-        eval_cfg = given_by_up(eval_cfg or evaluator_service.EvalConfig(), "eval", up, restart=False, model=learner_cfg.model)
+        eval_cfg = eval_cfg or evaluator_service.EvalConfig()
         children.append(Child("evaluator", evaluator_service.main,
                               lambda restart: given_by_up(eval_cfg, "eval", up, restart=restart, model=learner_cfg.model)))
     for i in range(up.workers):
         wcfg = given_by_up(worker_cfg, "worker", up, index=i)
         children.append(Child(f"w{i}", worker_service.main, lambda restart, c=wcfg: c))
+    return children
+
+
+def _run(up: UpConfig, learner_cfg, worker_cfg, stop: threading.Event, teacher_cfg, eval_cfg) -> int:
+    from common.runtime.checkpoint import remove_stale_temps, write_atomic
+
+    folder, logs = up.folder, up.folder / run_folder.LOGS
+    logs.mkdir(parents=True, exist_ok=True)
+    children = _children(up, learner_cfg, worker_cfg, teacher_cfg, eval_cfg)
     for name in (run_folder.CONFIG, run_folder.SUMMARY):
         remove_stale_temps(folder / name)  # left by a kill of the last `tscl up` mid-write
+    made = {c.name: _plain(c.make_cfg(False)) for c in children if c.name in ("learner", "teacher", "evaluator")}
     write_atomic(folder / run_folder.CONFIG, json.dumps({
-        "up": dataclasses.asdict(up), "learner": _plain(learner_cfg), "worker": _plain(worker_cfg),
-        "teacher": _plain(teacher_cfg) if teacher_cfg is not None else None,
-        "eval": _plain(eval_cfg) if up.eval_every else None,
-    }, indent=1, default=str).encode())
+        "up": dataclasses.asdict(up), "learner": made["learner"], "worker": _plain(worker_cfg),
+        "teacher": made.get("teacher"), "eval": made.get("evaluator")}, indent=1, default=str).encode())
 
     ctx = multiprocessing.get_context("spawn")
-    progress = Progress()
-    status = 0
-    router = ZenohOptions(mode="router", listen=(up.listen,))
-    with open_session(router) as session:
+    progress, supervisor, status = Progress(), Supervisor(up.max_restarts), 0
+    with open_session(ZenohOptions(mode="router", listen=(up.listen,))) as session:
         session.declare_subscriber(topics.metrics(up.run, "learner"), progress.on_metrics)
         session.declare_subscriber(topics.episodes(up.run), progress.on_episode)
 
         def start(child: Child, restart: bool) -> None:
             child.proc = ctx.Process(target=_child, name=child.name, daemon=False,
-                                     args=(child.target, child.make_cfg(restart), str(folder / run_folder.LOGS / f"{child.name}.log")))
+                                     args=(child.target, child.make_cfg(restart), str(logs / f"{child.name}.log")))
             child.proc.start()
 
         for child in children:
             start(child, False)
-        log.info("run %s: router on %s, %d workers, logs in %s", up.run, up.listen, up.workers, folder / run_folder.LOGS)
+        log.info("run %s: router on %s, %d workers, logs in %s", up.run, up.listen, up.workers, logs)
         display = _Display(up, progress, children)
         try:
             with display:
-                while not stop.is_set():
+                while not stop.is_set() and children[0].proc.exitcode != 0:  # the learner ends at its budget
                     time.sleep(0.2)
                     display.refresh()
-                    learner = children[0].proc
-                    if learner.exitcode == 0:
-                        break  # the learner reached its budget and wrote its checkpoint
                     for child in children:
-                        if child.proc.exitcode is None or (child.name in ("learner", "evaluator") and child.proc.exitcode == 0):
-                            continue
-                        if child.next_start == 0.0:
-                            if child.restarts >= up.max_restarts:
-                                log.error("%s exited with %s too often; stopping the run", child.name, child.proc.exitcode)
-                                status = 1
-                                stop.set()
-                                break
-                            delay = min(30.0, 2.0**child.restarts)
-                            child.next_start = time.monotonic() + delay
-                            log.warning("%s exited with %s; restart %d in %.0f s (log: %s)", child.name,
-                                        child.proc.exitcode, child.restarts + 1, delay, folder / run_folder.LOGS / f"{child.name}.log")
-                        elif time.monotonic() >= child.next_start:
-                            child.restarts += 1
-                            child.next_start = 0.0
+                        action = supervisor.check(child, child.proc.exitcode)
+                        if action == "give up":
+                            log.error("%s exited with %s too often; stopping the run", child.name, child.proc.exitcode)
+                            status = 1
+                            stop.set()
+                            break
+                        if action == "scheduled":
+                            log.warning("%s exited with %s; restart %d in %.0f s (log: %s)", child.name, child.proc.exitcode,
+                                        child.restarts + 1, child.next_start - time.monotonic(), logs / f"{child.name}.log")
+                        elif action == "restart":
                             start(child, True)
         except KeyboardInterrupt:
             log.info("interrupted: stopping")
         finally:
-            last = [c.proc for c in children if c.name == "evaluator" and c.proc is not None]
-            _stop_all([c.proc for c in children if c.proc is not None and c.proc not in last])
-            # The evaluator exits by itself once the final weights are evaluated.
-            deadline = time.monotonic() + EVAL_FINISH_S
-            while last and children[0].proc.exitcode == 0 and last[0].exitcode is None and not stop.is_set() \
-                    and time.monotonic() < deadline:
-                last[0].join(0.5)
-            _stop_all(last)
+            _stop_children(children, stop)
         summary = progress.summary()
+    _write_summary(up, summary, children)
+    return status
+
+
+def _stop_children(children: list[Child], stop: threading.Event) -> None:
+    """Every child by PID; the evaluator last, given time to evaluate the final weights once the learner
+    has reached its budget (it exits by itself then)."""
+    last = [c.proc for c in children if c.name == "evaluator" and c.proc is not None]
+    _stop_all([c.proc for c in children if c.proc is not None and c.proc not in last])
+    deadline = time.monotonic() + EVAL_FINISH_S
+    while last and children[0].proc.exitcode == 0 and last[0].exitcode is None and not stop.is_set() \
+            and time.monotonic() < deadline:
+        last[0].join(0.5)
+    _stop_all(last)
+
+
+def _write_summary(up: UpConfig, summary: dict, children: list[Child]) -> None:
+    from common.runtime.checkpoint import write_atomic
+
     summary["restarts"] = sum(c.restarts for c in children)
-    summary["rejected"] = progress.rejections.total  # bad episodes or learner metrics seen by the display
-    kept = _earlier_summary(folder) if summary["frames"] == 0 and up.resume else None
+    kept = _earlier_summary(up.folder) if summary["frames"] == 0 and up.resume else None
     if kept is not None:
         # Nothing trained this time (a run resumed at its budget already): zeros would hide what it did.
-        log.info("no update in this session: %s kept as it was", folder / run_folder.SUMMARY)
+        log.info("no update in this session: %s kept as it was", up.folder / run_folder.SUMMARY)
         summary = kept
     else:
-        write_atomic(folder / run_folder.SUMMARY, json.dumps(summary, indent=1).encode())
+        write_atomic(up.folder / run_folder.SUMMARY, json.dumps(summary, indent=1).encode())
     print(f"run {up.run}: {summary['frames']:,} frames, version {summary['version']}, "
           f"{summary['episodes']:,} episodes, recent success {summary['success']:.0%}, "
-          f"restarts {summary['restarts']}; run folder {folder}")
-    return status
+          f"restarts {summary['restarts']}; run folder {up.folder}")
 
 
 def _plain(cfg: Any) -> dict:
