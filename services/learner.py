@@ -7,6 +7,7 @@ rules of what an update trains on (sync, pipelined and async rounds, policy lag)
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
@@ -20,7 +21,7 @@ from common.rl.model import ModelConfig
 from common.runtime import run_folder
 from common.wire import messages, topics
 from common.wire.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session, reliable_publisher
-from services.rounds import RolloutCheck, Rounds
+from services.rounds import Credits, RolloutCheck, Rounds
 
 log = logging.getLogger("tscl.learner")
 
@@ -53,6 +54,9 @@ class LearnerConfig:
     max_rollouts_per_update: int = 2
     """async: at most this many queued rollouts are joined into one update (more: fewer, larger updates,
     which learned less per frame: 8 gave 24% success at 100K frames on M1S1 where sync gave 40%)."""
+    credits: int = 0
+    """async backpressure: rollouts outstanding (granted to a worker, not yet received) across all workers
+    (0: max_policy_lag, at least 1, which keeps rollouts within the lag cap; -1: none, workers never wait)."""
     checkpoint_every: int = 50
     """Updates between checkpoints (one is also written at exit)."""
     snapshot_every: int = 0
@@ -82,6 +86,8 @@ class LearnerConfig:
                          ("checkpoint_every", 1), ("threads", 1), ("max_message_bytes", 1024), ("inbox_capacity", 1)):
             if getattr(self, name) < lo:
                 raise ValueError(f"learner.{name} must be >= {lo}, got {getattr(self, name)}")
+        if self.credits < -1:
+            raise ValueError(f"learner.credits must be -1 (none), 0 (from the lag cap) or a count >= 1, got {self.credits}")
         if not self.round_timeout_s > 0:
             raise ValueError(f"learner.round_timeout_s must be > 0, got {self.round_timeout_s}")
         from common.rl.model import resolve_device
@@ -190,7 +196,14 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
     check = RolloutCheck(cfg.model)
     rounds = Rounds(cfg.mode, max_policy_lag=cfg.max_policy_lag, max_rollouts=cfg.max_rollouts_per_update,
                     round_timeout_s=cfg.round_timeout_s)
-    latest = {"payload": messages.encode(trainer.weights(cfg.mode))}
+    credits = None if cfg.mode != "async" or cfg.credits == -1 else Credits(
+        min(cfg.credits or max(cfg.max_policy_lag, 1), cfg.inbox_capacity))
+
+    def weights_payload() -> bytes:
+        w = trainer.weights(cfg.mode)
+        return messages.encode(w if credits is None else dataclasses.replace(w, credits=credits.grant(live.snapshot())))
+
+    latest = {"payload": weights_payload()}
 
     with open_session(cfg.zenoh) as session:
         weights_pub = reliable_publisher(session, topics.weights(cfg.run))
@@ -209,8 +222,12 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
                     # Show the counters, and broadcast the weights again, since a worker that
                     # missed the last ones only sends rollouts this learner drops as stale.
                     report.publish(report.counters())
+                    if credits is not None:
+                        latest["payload"] = weights_payload()  # with credits for the workers that came since
                     weights_pub.put(latest["payload"])
                 msg = None if item is None else decode_or_count(item[1], item[0], messages.Trajectory, rejections, check)
+                if msg is not None and credits is not None:
+                    credits.arrived(msg.worker, msg.seq)
                 batch = (msg is not None and rounds.offer(msg, len(inbox) == 0)) or rounds.poll(live.snapshot())
                 if batch:
                     if rounds.left_out:
@@ -237,7 +254,7 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
                 # The row first: a restart continues from the log's last version and frames, so weights
                 # published before their row and then lost to a kill would make both go back on the wire.
                 runlog.write(trainer.frames, row)
-                latest["payload"] = messages.encode(trainer.weights(cfg.mode))
+                latest["payload"] = weights_payload()
                 weights_pub.put(latest["payload"])
                 report.publish({k: v for k, v in row.items() if "/" in k})
                 if trainer.updates % cfg.checkpoint_every == 0:

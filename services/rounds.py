@@ -1,8 +1,9 @@
 """The learner's rules for what an update trains on, apart from the network.
 
 `Rounds` makes each batch from the rollouts that arrive (docs/architecture.md, "Rounds and
-policy lag"); `RolloutCheck` refuses rollouts that do not fit the learner's model or that
-were seen before. `services/learner` feeds both from zenoh; tests drive them directly.
+policy lag"); `Credits` keeps async workers from making rollouts the learner would drop;
+`RolloutCheck` refuses rollouts that do not fit the learner's model or that were seen before.
+`services/learner` feeds them from zenoh; tests drive them directly.
 """
 
 from __future__ import annotations
@@ -90,6 +91,66 @@ class Rounds:
     def _take(self) -> list[messages.Trajectory]:
         batch, self._pending, self._round_start = list(self._pending.values()), {}, None
         return batch
+
+
+class Credits:
+    """async backpressure: how many rollouts each live worker may have sent in all.
+
+    Without it async workers step however far the learner falls behind, and the learner drops
+    what they make as stale or from its full inbox. Here at most `budget` rollouts are
+    outstanding (granted but not yet arrived) across the workers. With `budget` = the lag cap L,
+    a rollout started at version v is trained by version v + L as long as no rollout granted
+    after it arrives before it (workers of about the same speed): every update in between trains
+    at least one of the L - 1 others outstanding when it started. A freed credit goes to the live
+    worker with the fewest outstanding, then the fewest granted, so with more workers than
+    credits they take turns. Credits travel in the weights message (`credits`); the worker side
+    is `services.worker.Following.may_send`.
+
+    Seq numbers are a worker process's own (from 0): a worker that is gone from the live set is
+    forgotten, and one whose seq goes back (restarted under the same id) starts again. Credits
+    out for `reclaim_after_s` with nothing arriving (a lost rollout, a stalled worker) return
+    to the pool, so a lost message never starves the run.
+    """
+
+    def __init__(self, budget: int, *, reclaim_after_s: float = 30.0, clock: Callable[[], float] = time.monotonic):
+        if budget < 1:
+            raise ValueError(f"credits budget must be >= 1, got {budget}")
+        self.budget, self.reclaim_after_s, self.clock = budget, reclaim_after_s, clock
+        self._granted: dict[str, int] = {}
+        self._arrived: dict[str, int] = {}
+        self._heard: dict[str, float] = {}
+
+    def arrived(self, worker: str, seq: int) -> None:
+        """A rollout of `worker` reached the learner (trained or dropped: its credit is spent either way)."""
+        if seq + 1 < self._arrived.get(worker, 0):  # its seq went back: a new process under the same id
+            self._arrived[worker] = self._granted[worker] = seq + 1
+        else:  # a jump forgives rollouts lost on the way; one sent before any credit counts as granted
+            self._arrived[worker] = seq + 1
+            self._granted[worker] = max(self._granted.get(worker, 0), seq + 1)
+        self._heard[worker] = self.clock()
+
+    def outstanding(self, worker: str) -> int:
+        return self._granted.get(worker, 0) - self._arrived.get(worker, 0)
+
+    def grant(self, live: set[str]) -> dict[str, int]:
+        """Hand out the free credits among the live workers -> {worker: rollouts it may have sent in all}."""
+        now = self.clock()
+        for worker in set(self._granted) - live:
+            del self._granted[worker], self._arrived[worker], self._heard[worker]
+        for worker in live - set(self._granted):
+            self._granted[worker], self._arrived[worker], self._heard[worker] = 0, 0, now
+        for worker in live:
+            if self.outstanding(worker) and now - self._heard[worker] > self.reclaim_after_s:
+                self._arrived[worker], self._heard[worker] = self._granted[worker], now
+        free = self.budget - sum(self.outstanding(w) for w in live)
+        for _ in range(max(free, 0)):
+            worker = min(live, key=lambda w: (self.outstanding(w), self._granted[w], w), default=None)
+            if worker is None:
+                break
+            if not self.outstanding(worker):
+                self._heard[worker] = now  # the wait for its first rollout starts now
+            self._granted[worker] += 1
+        return dict(self._granted)
 
 
 class RolloutCheck:

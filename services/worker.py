@@ -2,8 +2,8 @@
 
 Wiring only: environments and rollout collection live in `common.rl.rollout`, acting in
 `common.agent.policy`. Each weights message says how the learner trains: the rollout length, and
-whether it runs rounds; `Following` turns that into when the worker waits (for at most
-`sync_wait_s`) for newer weights.
+whether it runs rounds, and (async) how many rollouts this worker may make; `Following` turns
+that into when the worker waits (for at most `sync_wait_s` at a time) for newer weights.
 """
 
 from __future__ import annotations
@@ -88,6 +88,12 @@ class Following:
     def adopt(self, w: messages.Weights) -> None:
         self.weights = w
 
+    def may_send(self, worker: str) -> bool:
+        """False while an async learner's credits (backpressure) say this worker has made enough rollouts
+        for now: it waits for weights with more. Weights without credits set no limit."""
+        credits = self.weights.credits
+        return credits is None or self.sent < credits.get(worker, 0)
+
     def sent_one(self) -> bool:
         """A rollout was published: True if the worker now waits for the next weights version."""
         self.sent += 1
@@ -131,7 +137,7 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
             if (policy.version, policy.checksum) != before or time.monotonic() >= deadline:
                 return
 
-    frames = episodes = 0
+    frames = episodes = credit_waits = 0
     memory = policy.initial_memory(cfg.envs)  # each slot's recurrent state, carried across rollouts (None: memoryless)
     with open_session(cfg.zenoh) as session:
         session.declare_subscriber(topics.weights(cfg.run), weights_inbox)
@@ -155,12 +161,17 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
                 source=cfg.worker_id, version=max(policy.version, 0), frames=frames, time=time.time(),
                 values={"charts/fps": fps, "counts/rejected": rejections.total, "counts/episodes": episodes,
                         "counts/dropped_inbox": weights_inbox.oversized + assign_inbox.oversized + assign_inbox.dropped,
-                        "counts/superseded_weights": weights_inbox.dropped, **cpu.values()})))
+                        "counts/superseded_weights": weights_inbox.dropped, "counts/credit_waits": credit_waits,
+                        **cpu.values()})))
             return fps
 
         try:
             while not stop.is_set() and not (cfg.max_frames and frames >= cfg.max_frames):
                 take_weights(0.0)
+                if not following.may_send(cfg.worker_id):
+                    credit_waits += 1
+                    take_weights(cfg.sync_wait_s)
+                    continue
                 with cpu.phase("receive"):
                     for key, payload in assign_inbox.drain():
                         a = decode_or_count(payload, key, messages.Assignment, rejections, check_assignment)
@@ -187,7 +198,7 @@ def run(cfg: WorkerConfig, stop: threading.Event) -> int:
                 report()  # the last figures, for whoever reads the run's end (tscl bench worker)
         finally:
             token.undeclare()
-            log.info("worker %s stopped after %d frames", cfg.worker_id, frames)
+            log.info("worker %s stopped after %d frames (%d waits for credits)", cfg.worker_id, frames, credit_waits)
     return frames
 
 

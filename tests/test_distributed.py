@@ -134,3 +134,26 @@ def test_the_services_of_a_killed_up_checkpoint_and_stop(procs, endpoint, tmp_pa
         raise AssertionError(f"{exc}: still running {left}; logs {logs}") from None
     assert "SIGTERM received, stopping" in (run_dir / "logs" / "learner.log").read_text()
     assert (run_dir / "checkpoint.pt").exists()
+
+
+def test_async_workers_make_no_more_than_the_learner_trains_plus_their_credits(procs, endpoint, tmp_path):
+    """Backpressure: with credits (the default), async workers wait instead of making rollouts the learner drops."""
+    import re
+
+    run_dir = tmp_path / "up"
+    up = procs.start("up", "--listen", endpoint, "--run", "bp", "--run-dir", str(run_dir), "--workers", "4",
+                     "--envs-per-worker", "4", "--mode", "async", "--frames", "16000", "--no-progress", name="up")
+    assert up.wait(180) == 0, procs.log(up)
+    last = metrics(run_dir)[-1]
+    made = waits = 0
+    for i in range(4):
+        found = re.findall(r"worker w\d+ stopped after (\d+) frames \((\d+) waits for credits\)",
+                           (run_dir / "logs" / f"w{i}.log").read_text())
+        assert len(found) == 1, f"w{i}"
+        made, waits = made + int(found[0][0]), waits + int(found[0][1])
+    rollout = 4 * 5  # envs x frames per env
+    budget = 4  # the default lag cap
+    assert last["counts/dropped_inbox"] == 0
+    # Everything made was trained, but the rollouts still out when training ended, and any that went stale.
+    assert last["frames"] <= made <= last["frames"] + (budget + last["counts/dropped_stale"]) * rollout, (made, last)
+    assert waits > 0  # four workers on a learner that trains at most two rollouts an update: they had to wait

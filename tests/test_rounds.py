@@ -10,7 +10,7 @@ import pytest
 
 from common.rl.model import ModelConfig
 from common.wire import messages as m
-from services.rounds import RolloutCheck, Rounds
+from services.rounds import Credits, RolloutCheck, Rounds
 from services.worker import Following
 from tests.conftest import FakeClock
 from tests.test_messages import make_rollout
@@ -135,3 +135,77 @@ def test_a_worker_refuses_weights_older_than_its_own():
     following.check(_weights(5, "sync"))  # the same version again (a rebroadcast) is fine
     with pytest.raises(ValueError, match="weights version 4 is older than the current 5"):
         following.check(_weights(4, "sync"))
+
+
+def test_credits_never_leave_more_than_the_budget_outstanding():
+    credits = Credits(4, clock=FakeClock())
+    assert credits.grant({"w0", "w1"}) == {"w0": 2, "w1": 2}  # shared out evenly
+    assert credits.grant({"w0", "w1"}) == {"w0": 2, "w1": 2}  # nothing came back: nothing more
+    credits.arrived("w0", 0)
+    assert credits.grant({"w0", "w1"}) == {"w0": 3, "w1": 2}  # w0's spent credit goes back to it
+    credits.arrived("w1", 0)
+    credits.arrived("w1", 1)
+    assert credits.grant({"w0", "w1"}) == {"w0": 3, "w1": 4}
+    assert sum(credits.outstanding(w) for w in ("w0", "w1")) == 4
+
+
+def test_with_more_workers_than_credits_they_take_turns():
+    credits = Credits(2, clock=FakeClock())
+    live = {"w0", "w1", "w2", "w3"}
+    sent = {w: 0 for w in live}
+    for _ in range(20):  # each time, every worker with a credit left sends one rollout
+        grants = credits.grant(live)
+        assert sum(grants[w] - sent[w] for w in live) <= 2
+        for w in sorted(live):
+            if sent[w] < grants[w]:
+                credits.arrived(w, sent[w])
+                sent[w] += 1
+    assert set(sent.values()) == {10}  # 40 rollouts, ten each
+
+
+def test_a_worker_that_left_or_restarted_starts_again_from_zero():
+    credits = Credits(2, clock=FakeClock())
+    credits.grant({"w0"})
+    for seq in range(5):
+        credits.arrived("w0", seq)
+    assert credits.grant({"w0"})["w0"] == 7
+    assert credits.grant({"w1"}) == {"w1": 2}  # w0 gone: forgotten, its credits free
+    assert credits.grant({"w0", "w1"})["w0"] == 0  # back, but w1 holds both credits
+    credits.arrived("w1", 0)
+    assert credits.grant({"w0", "w1"}) == {"w0": 1, "w1": 2}
+    credits.arrived("w1", 9)  # a jump: rollouts lost on the way are forgiven
+    credits.arrived("w1", 0)  # its seq went back: a new process under the same id
+    assert credits.outstanding("w1") == 0 and credits.grant({"w0", "w1"})["w1"] == 2
+
+
+def test_credits_out_too_long_with_nothing_arriving_return_to_the_pool():
+    clock = FakeClock()
+    credits = Credits(1, reclaim_after_s=30.0, clock=clock)
+    assert credits.grant({"w0", "w1"}) == {"w0": 1, "w1": 0}
+    clock.t += 29
+    assert credits.grant({"w0", "w1"}) == {"w0": 1, "w1": 0}
+    clock.t += 2  # w0's rollout is lost, or w0 stalled: the credit goes to w1
+    assert credits.grant({"w0", "w1"}) == {"w0": 1, "w1": 1}
+    with pytest.raises(ValueError, match="budget must be >= 1"):
+        Credits(0)
+
+
+def test_a_worker_sends_only_while_it_has_credits():
+    following = Following()
+    following.adopt(m.make_weights(3, 0, {}, False, credits={"w0": 2, "w1": 5}))
+    sends = []
+    for _ in range(3):
+        sends.append(following.may_send("w0"))
+        following.sent_one()
+    assert sends == [True, True, False] and not following.may_send("w9")  # not listed: not granted yet
+    following.adopt(_weights(4, "async"))  # no credits in the message: no limit
+    assert following.may_send("w0")
+
+
+def test_credits_travel_in_the_weights_message_and_are_checked():
+    w = m.make_weights(1, 10, {"a": np.zeros(2, np.float32)}, False, credits={"w0": 3})
+    assert m.decode(m.encode(w), m.Weights).credits == {"w0": 3}
+    assert m.decode(m.encode(m.make_weights(1, 10, {"a": np.zeros(2, np.float32)}, True)), m.Weights).credits is None
+    bad = dataclasses.replace(w, credits={"w0": -1})
+    with pytest.raises(m.MessageError, match="credits"):
+        m.decode(m.encode(bad), m.Weights)

@@ -94,6 +94,12 @@ def _float_map(x: Any) -> dict[str, float]:
     return {_key(k): _float()(v) for k, v in x.items()}
 
 
+def _int_map(x: Any) -> dict[str, int]:
+    if not isinstance(x, dict) or len(x) > MAX_MAP_ENTRIES:
+        raise MessageError(f"expected a map of at most {MAX_MAP_ENTRIES} names to integers, got {_show(x)}")
+    return {_name(k): _int()(v) for k, v in x.items()}
+
+
 def _key(x: Any) -> str:
     """A map key such as a subtask id or a namespaced metric name (`losses/policy`)."""
     if not isinstance(x, str) or not 0 < len(x) <= MAX_NAME or not x.isprintable():
@@ -183,6 +189,9 @@ class Weights(Message):
     sync: bool = _wire(_bool, "the learner runs sync rounds: workers wait for the next version after each rollout")
     pipeline: bool = _wire(_bool, "with sync: workers collect one rollout ahead, so each round trains rollouts one version old (V-trace)")
     frames_per_env: int = _wire(_int(1, 10_000), "steps per environment in each rollout the learner asks for (A2C's n)")
+    credits: dict[str, int] | None = _wire(
+        _optional(lambda x: _int_map(x)), "async: per worker id, the rollouts (seq) it may have sent in all; a worker "
+                                          "at its count waits for more, one not listed waits too; nil: no limit", default=None)
 
     def validate(self) -> None:
         if self.checksum != params_checksum(self.params):
@@ -233,9 +242,9 @@ def params_checksum(params: dict[str, np.ndarray]) -> str:
 
 
 def make_weights(version: int, frames: int, params: dict[str, np.ndarray], sync: bool, *, pipeline: bool = False,
-                 frames_per_env: int = 5) -> Weights:
+                 frames_per_env: int = 5, credits: dict[str, int] | None = None) -> Weights:
     return Weights(version=version, frames=frames, params=params, checksum=params_checksum(params), sync=sync,
-                   pipeline=pipeline, frames_per_env=frames_per_env)
+                   pipeline=pipeline, frames_per_env=frames_per_env, credits=credits)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -418,6 +427,7 @@ def protocol_markdown() -> str:
         for f in dataclasses.fields(cls):
             hint = hints[f.name]
             name = ("array" if hint is np.ndarray else "array or nil" if hint == np.ndarray | None
+                    else str(hint).replace("typing.", "").replace(" | None", " or nil") if "None" in str(hint)
                     else getattr(hint, "__name__", str(hint)).replace("typing.", ""))
             if f.name == "params":
                 name = "packed arrays"
