@@ -100,100 +100,118 @@ class Following:
         return self.weights.sync and not (self.weights.pipeline and self.sent == 1)
 
 
+class _Inputs:
+    """What reaches a worker: the newest weights, adopted through `Following`, and the teacher's assignments."""
+
+    def __init__(self, cfg: WorkerConfig, policy, stop: threading.Event):
+        from common.env.subtasks import grid_or_default
+
+        self.cfg, self.policy, self.stop, self.cpu = cfg, policy, stop, CpuSplit()  # the CPU split counts its decoding
+        self.grid = grid_or_default(cfg.grid_file)
+        self.following, self.rejections = Following(), Rejections(log)
+        self.weights = Inbox(1, cfg.max_message_bytes)  # only the newest weights matter
+        self.assignments = Inbox(4096, 64 * 1024)
+
+    def _check_weights(self, w: messages.Weights) -> None:
+        self.following.check(w)
+        self.policy.load(w)  # validates names and shapes against our model too
+        self.following.adopt(w)
+
+    def _check_assignment(self, a: messages.Assignment) -> None:
+        self.grid.get(a.subtask)
+        if a.worker != self.cfg.worker_id or a.env >= self.cfg.envs:
+            raise ValueError(f"assignment for {a.worker} slot {a.env} does not fit this worker ({self.cfg.envs} slots)")
+
+    def take(self, key: str, payload: bytes) -> None:
+        with self.cpu.phase("receive"):
+            decode_or_count(payload, key, messages.Weights, self.rejections, self._check_weights)
+
+    def take_weights(self, timeout: float) -> None:
+        """Adopt the newest weights that arrive within `timeout` (at once if some are waiting)."""
+        before = (self.policy.version, self.policy.checksum)
+        deadline = time.monotonic() + timeout
+        while not self.stop.is_set():
+            item = self.weights.get(timeout=max(0.0, min(0.1, deadline - time.monotonic())))
+            if item is not None:
+                self.take(*item)
+            if (self.policy.version, self.policy.checksum) != before or time.monotonic() >= deadline:
+                return
+
+    def first_weights(self, session) -> None:
+        """Ask the learner's queryable, and listen, until weights come (or stop)."""
+        while self.following.weights is None and not self.stop.is_set():
+            for reply in session.get(topics.weights(self.cfg.run), timeout=1.0):
+                if reply.ok is not None:
+                    self.take(str(reply.ok.key_expr), reply.ok.payload.to_bytes())
+            self.take_weights(0.5)
+
+    def assign(self, slots) -> None:
+        with self.cpu.phase("receive"):
+            for key, payload in self.assignments.drain():
+                a = decode_or_count(payload, key, messages.Assignment, self.rejections, self._check_assignment)
+                if a is not None:
+                    slots.assign(a.env, a.subtask)
+
+    def counters(self) -> dict[str, float]:
+        return {"counts/rejected": self.rejections.total,
+                "counts/dropped_inbox": self.weights.oversized + self.assignments.oversized + self.assignments.dropped,
+                "counts/superseded_weights": self.weights.dropped}
+
+
 def run(cfg: WorkerConfig, stop: threading.Event) -> int:
     """Collect and publish until stopped; returns the frames collected."""
     from common.agent.policy import Policy
-    from common.env.subtasks import grid_or_default
     from common.rl.rollout import EnvSlots, collect
 
-    grid = grid_or_default(cfg.grid_file)
     stream = zlib.crc32(cfg.worker_id.encode())  # distinct seed streams per worker, stable across restarts
     policy = Policy(cfg.model, seed=cfg.seed * 2**32 + stream)
     slots = EnvSlots(cfg.envs, cfg.subtask, seed=cfg.seed * 2**32 + stream)
-    rejections = Rejections(log)
-    weights_inbox = Inbox(1, cfg.max_message_bytes)  # only the newest weights matter
-    assign_inbox = Inbox(4096, 64 * 1024)
-    following, cpu = Following(), CpuSplit()
-
-    def check_weights(w: messages.Weights) -> None:
-        following.check(w)
-        policy.load(w)  # validates names and shapes against our model too
-        following.adopt(w)
-
-    def check_assignment(a: messages.Assignment) -> None:
-        grid.get(a.subtask)
-        if a.worker != cfg.worker_id or a.env >= cfg.envs:
-            raise ValueError(f"assignment for {a.worker} slot {a.env} does not fit this worker ({cfg.envs} slots)")
-
-    def take_weights(timeout: float) -> None:
-        """Adopt the newest weights that arrive within `timeout` (at once if some are waiting)."""
-        before = (policy.version, policy.checksum)
-        deadline = time.monotonic() + timeout
-        while not stop.is_set():
-            item = weights_inbox.get(timeout=max(0.0, min(0.1, deadline - time.monotonic())))
-            if item is not None:
-                with cpu.phase("receive"):
-                    decode_or_count(item[1], item[0], messages.Weights, rejections, check_weights)
-            if (policy.version, policy.checksum) != before or time.monotonic() >= deadline:
-                return
-
+    inputs = _Inputs(cfg, policy, stop)
+    cpu, following = inputs.cpu, inputs.following
     frames = episodes = credit_waits = 0
     memory = policy.initial_memory(cfg.envs)  # each slot's recurrent state, carried across rollouts (None: memoryless)
     with open_session(cfg.zenoh) as session:
-        session.declare_subscriber(topics.weights(cfg.run), weights_inbox)
-        session.declare_subscriber(topics.assignment(cfg.run, cfg.worker_id), assign_inbox)
+        session.declare_subscriber(topics.weights(cfg.run), inputs.weights)
+        session.declare_subscriber(topics.assignment(cfg.run, cfg.worker_id), inputs.assignments)
         traj_pub = reliable_publisher(session, topics.trajectories(cfg.run, cfg.worker_id))
         episode_pub = reliable_publisher(session, topics.episodes(cfg.run, cfg.worker_id))
         metrics_pub = session.declare_publisher(topics.worker_metrics(cfg.run, cfg.worker_id))
         token = session.liveliness().declare_token(topics.alive(cfg.run, "worker", cfg.worker_id))
         log.info("worker %s up (pid %d) with %d envs; waiting for weights", cfg.worker_id, os.getpid(), cfg.envs)
-        while following.weights is None and not stop.is_set():
-            for reply in session.get(topics.weights(cfg.run), timeout=1.0):
-                if reply.ok is not None:
-                    decode_or_count(reply.ok.payload.to_bytes(), str(reply.ok.key_expr), messages.Weights, rejections, check_weights)
-            take_weights(0.5)
+        inputs.first_weights(session)
         t0 = reported = time.monotonic()
         cpu.start()
 
         def report() -> float:
             fps = frames / max(time.monotonic() - t0, 1e-9)
-            metrics_pub.put(messages.encode(messages.Metrics(
-                source=cfg.worker_id, version=max(policy.version, 0), frames=frames, time=time.time(),
-                values={"charts/fps": fps, "counts/rejected": rejections.total, "counts/episodes": episodes,
-                        "counts/dropped_inbox": weights_inbox.oversized + assign_inbox.oversized + assign_inbox.dropped,
-                        "counts/superseded_weights": weights_inbox.dropped, "counts/credit_waits": credit_waits,
-                        **cpu.values()})))
+            values = {"charts/fps": fps, "counts/episodes": episodes, "counts/credit_waits": credit_waits}
+            metrics_pub.put(messages.encode(messages.Metrics(source=cfg.worker_id, version=max(policy.version, 0), frames=frames,
+                                                             time=time.time(), values=values | inputs.counters() | cpu.values())))
             return fps
 
         try:
             while not stop.is_set() and not (cfg.max_frames and frames >= cfg.max_frames):
-                take_weights(0.0)
+                inputs.take_weights(0.0)
                 if not following.may_send(cfg.worker_id):
                     credit_waits += 1
-                    take_weights(cfg.sync_wait_s)
+                    inputs.take_weights(cfg.sync_wait_s)
                     continue
-                with cpu.phase("receive"):
-                    for key, payload in assign_inbox.drain():
-                        a = decode_or_count(payload, key, messages.Assignment, rejections, check_assignment)
-                        if a is not None:
-                            slots.assign(a.env, a.subtask)
-                subtasks = list(slots.subtask)
+                inputs.assign(slots)
+                subtasks, version = list(slots.subtask), policy.version
                 with cpu.phase("collect"):
                     rollout, ended, memory = collect(slots, policy, following.weights.frames_per_env, memory)
                 with cpu.phase("send"):
                     traj_pub.put(messages.encode(messages.Trajectory.from_rollout(
-                        rollout, worker=cfg.worker_id, seq=following.sent, policy_version=policy.version, subtasks=subtasks)))
+                        rollout, worker=cfg.worker_id, seq=following.sent, policy_version=version, subtasks=subtasks)))
                     for e in ended:
-                        episode_pub.put(messages.encode(messages.Episode.from_end(
-                            e, worker=cfg.worker_id, policy_version=policy.version)))
-                frames += rollout.frames
-                episodes += len(ended)
+                        episode_pub.put(messages.encode(messages.Episode.from_end(e, worker=cfg.worker_id, policy_version=version)))
+                frames, episodes = frames + rollout.frames, episodes + len(ended)
                 if time.monotonic() - reported >= 2.0:
                     reported, fps = time.monotonic(), report()
                     if following.sent % 200 < 2:
-                        log.info("%d frames, %.0f frames/s, version %d, %d rejected", frames, fps, policy.version, rejections.total)
+                        log.info("%d frames, %.0f frames/s, version %d", frames, fps, policy.version)
                 if following.sent_one():
-                    take_weights(cfg.sync_wait_s)
+                    inputs.take_weights(cfg.sync_wait_s)
             if frames:
                 report()  # the last figures, for whoever reads the run's end (tscl bench worker)
         finally:
