@@ -246,10 +246,10 @@ def test_memory_is_reset_at_dones():
     model = make_model(use_memory=True)
     a, b = make_rollout(seed=1), make_rollout(seed=1)
     b.images[:3, 0] = 0  # change env 0 before and at its done (step 2) only
-    from common.rl.a2c import _evaluate
+    from common.rl.a2c import evaluate
     with torch.no_grad():
-        _, va, _ = _evaluate(model, a)
-        _, vb, _ = _evaluate(model, b)
+        _, va, _, _ = evaluate(model, a)
+        _, vb, _, _ = evaluate(model, b)
     torch.testing.assert_close(va[3:, 0], vb[3:, 0])
     assert not torch.allclose(va[:3, 0], vb[:3, 0])
 
@@ -336,7 +336,7 @@ def test_the_learner_replays_what_the_worker_did(use_memory):
     # episode ended inside it (3-step episodes in 5-step rollouts).
     from common.agent.policy import Policy
     from common.env.household import HouseholdEnv
-    from common.rl.a2c import _evaluate
+    from common.rl.a2c import evaluate
     from common.rl.rollout import EnvSlots, collect
 
     torch.manual_seed(0)
@@ -346,7 +346,7 @@ def test_the_learner_replays_what_the_worker_did(use_memory):
 
     def replayed(rollout):
         with torch.no_grad():
-            dist, _, _ = _evaluate(policy.model, rollout)
+            dist, _, _, _ = evaluate(policy.model, rollout)
         return dist.log_prob(torch.from_numpy(rollout.actions).long()).numpy()
 
     for _ in range(3):

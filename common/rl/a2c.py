@@ -181,8 +181,10 @@ def concat_rollouts(rollouts: list[Rollout]) -> Rollout:
     return Rollout(**fields)
 
 
-def _evaluate(model: nn.Module, rollout: Rollout) -> tuple[Categorical, torch.Tensor, torch.Tensor]:
-    """Run the model on a rollout -> (pi over [T, B], V [T, B] with grad, V(last obs) [B])."""
+def evaluate(model: nn.Module, rollout: Rollout,
+             ) -> tuple[Categorical, torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    """Run the model on a rollout -> (pi over [T, B], V [T, B] with grad, V(last obs) [B], and with
+    use_memory the memory each step started from, [T, B, K], else None)."""
     T, B = rollout.num_steps, rollout.num_envs
     device = next(model.parameters()).device
     images, directions, tokens, last_images, last_directions, last_tokens = (
@@ -193,13 +195,15 @@ def _evaluate(model: nn.Module, rollout: Rollout) -> tuple[Categorical, torch.Te
         # memory restarts from zero where an episode ended (done after t-1), as in `collect`.
         memory = model.initial_memory(B) if rollout.memory is None else as_tensor(rollout.memory, device)
         keep = as_tensor(~rollout.dones, device).float().unsqueeze(2)  # T x B x 1
-        logits, values = [], []
+        logits, values, memories = [], [], []
         for t in range(T):
+            memories.append(memory)
             dist, value, memory = model(images[t], directions[t], tokens[t], memory)
             logits.append(dist.logits)
             values.append(value)
             memory = memory * keep[t]
-        logits, values = torch.stack(logits), torch.stack(values)  # T x B x A, T x B
+        # T x B x A, T x B, T x B x K
+        logits, values, memories = torch.stack(logits), torch.stack(values), torch.stack(memories)
         with torch.no_grad():
             _, last_value, _ = model(last_images, last_directions, last_tokens, memory)
     else:
@@ -209,7 +213,8 @@ def _evaluate(model: nn.Module, rollout: Rollout) -> tuple[Categorical, torch.Te
                                 torch.cat([directions.flatten(0, 1), last_directions]),
                                 torch.cat([tokens.flatten(0, 1), last_tokens]))
         logits, values, last_value = dist.logits[:T * B].view(T, B, -1), values[:T * B].view(T, B), values[T * B:].detach()
-    return Categorical(logits=logits, validate_args=False), values, last_value
+        memories = None
+    return Categorical(logits=logits, validate_args=False), values, last_value, memories
 
 
 def update(model: nn.Module, optimizer: torch.optim.Optimizer, rollout: Rollout, cfg: A2CConfig,
@@ -220,7 +225,7 @@ def update(model: nn.Module, optimizer: torch.optim.Optimizer, rollout: Rollout,
     LSTM starts from the rollout's `memory`. Raises RuntimeError, before the step, if the
     gradient is not finite.
     """
-    dist, values, last_value = _evaluate(model, rollout)
+    dist, values, last_value, _ = evaluate(model, rollout)
     device = values.device
     actions = as_tensor(rollout.actions, device).long()
     rewards = as_tensor(rollout.rewards, device)

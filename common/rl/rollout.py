@@ -166,7 +166,7 @@ def collect(slots: EnvSlots, policy, num_steps: int, memory: np.ndarray | None =
 
     `policy(images, directions, tokens, memory) -> (actions, logp, memory)` (numpy; memory None
     for a memoryless model). The memory of a slot whose episode ended restarts from zero, as the
-    learner's replay of the rollout does (`a2c._evaluate`); pass the returned memory back in.
+    learner's replay of the rollout does (`a2c.evaluate`); pass the returned memory back in.
     """
     images, directions, tokens = slots.observe()
     T, B = num_steps, len(slots)
