@@ -1,0 +1,203 @@
+"""PPO with the clipped surrogate (Schulman et al. 2017), beside A2C, over the same [T, B] rollouts.
+
+`update` computes GAE with the current model once (`a2c.evaluate`, `a2c.gae`), then makes
+`epochs` passes over shuffled minibatches, each one `ppo_loss` -> backward, clip, step. The old
+policy of the ratios is the behaviour policy, the rollout's `logp`: a pipelined round's rollouts,
+one version old, are corrected against the weights that acted, so V-trace is not needed.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+from torch.distributions import Categorical
+
+from common.rl.a2c import evaluate, gae
+from common.rl.model import as_tensor
+from common.rl.rollout import Rollout
+
+
+@dataclass(frozen=True, kw_only=True)
+class PPOConfig:
+    """Learner hyper-parameters of PPO; defaults are torch-ac's MiniGrid PPO (rl-starter-files)."""
+
+    lr: float = 1e-3
+    """Adam learning rate, > 0."""
+    adam_eps: float = 1e-8
+    """Adam epsilon, > 0."""
+    gamma: float = 0.99
+    """Discount factor, in [0, 1]."""
+    gae_lambda: float = 0.95
+    """GAE lambda, in [0, 1]."""
+    entropy_coef: float = 0.01
+    """Weight of the entropy bonus, >= 0."""
+    value_coef: float = 0.5
+    """Weight of the value loss, >= 0."""
+    max_grad_norm: float = 0.5
+    """Global gradient-norm clip of each minibatch step, > 0."""
+    clip_eps: float = 0.2
+    """Clip range of the probability ratio (and of the value with clip_value), > 0."""
+    epochs: int = 4
+    """Passes over each rollout, >= 1."""
+    minibatch_size: int = 256
+    """Frames per minibatch, a multiple of recurrence; a rollout of fewer frames is one minibatch."""
+    frames_per_env: int = 128
+    """Steps each worker env collects per rollout (T), >= 1."""
+    recurrence: int = 1
+    """Steps of back-propagation through time per chunk, dividing frames_per_env; only changes the
+    gradient with [model] use_memory."""
+    clip_value: bool = True
+    """Clip the value loss as torch-ac does: V may move at most clip_eps from its value at the update's start."""
+    normalize_advantages: bool = False
+    """Scale each update's advantages to mean 0, standard deviation 1 (torch-ac does not)."""
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first field outside its allowed range."""
+        def integer(x, lo):
+            return isinstance(x, int) and not isinstance(x, bool) and x >= lo
+
+        checks = [
+            ("lr", self.lr > 0, "> 0"),
+            ("adam_eps", self.adam_eps > 0, "> 0"),
+            ("gamma", 0 <= self.gamma <= 1, "in [0, 1]"),
+            ("gae_lambda", 0 <= self.gae_lambda <= 1, "in [0, 1]"),
+            ("entropy_coef", self.entropy_coef >= 0, ">= 0"),
+            ("value_coef", self.value_coef >= 0, ">= 0"),
+            ("max_grad_norm", self.max_grad_norm > 0, "> 0"),
+            ("clip_eps", self.clip_eps > 0, "> 0"),
+            ("epochs", integer(self.epochs, 1), "an integer >= 1"),
+            ("minibatch_size", integer(self.minibatch_size, 1), "an integer >= 1"),
+            ("frames_per_env", integer(self.frames_per_env, 1), "an integer >= 1"),
+            ("recurrence", integer(self.recurrence, 1), "an integer >= 1"),
+            # (the integer checks first: a recurrence of 0 must not divide by zero here)
+            ("recurrence", not integer(self.recurrence, 1) or self.frames_per_env % self.recurrence == 0,
+             f"a divisor of frames_per_env ({self.frames_per_env})"),
+            ("minibatch_size", not integer(self.recurrence, 1) or self.minibatch_size % self.recurrence == 0,
+             f"a multiple of recurrence ({self.recurrence})"),
+        ]
+        for name, ok, allowed in checks:
+            if not ok:  # NaN fails every comparison, so it is rejected too
+                raise ValueError(f"PPOConfig.{name} must be {allowed}, got {getattr(self, name)!r}")
+
+
+def make_optimizer(params, cfg: PPOConfig) -> torch.optim.Optimizer:
+    """Adam at cfg.lr (foreach, as `a2c.make_optimizer`)."""
+    return torch.optim.Adam(params, lr=cfg.lr, eps=cfg.adam_eps, foreach=True)
+
+
+def ppo_loss(dist: Categorical, values: torch.Tensor, actions: torch.Tensor, old_logp: torch.Tensor,
+             old_values: torch.Tensor, advantages: torch.Tensor, returns: torch.Tensor, cfg: PPOConfig,
+             ) -> tuple[torch.Tensor, dict[str, float]]:
+    """total = policy + value_coef * value + entropy_coef * entropy, means over any batch shape.
+
+    old_logp, old_values, advantages and returns are targets (no gradient flows into them). Stats:
+      losses/policy    -mean(min(r A, clip(r, 1 - eps, 1 + eps) A)), r = pi(a|s) / pi_old(a|s)
+      losses/value     mean((V - R)^2), with clip_value the larger of it and the clipped V's
+      losses/entropy   -mean(H(pi(.|s))), so a positive entropy_coef is a bonus
+      losses/total     the minimised loss
+      charts/clip_frac the share of samples whose ratio is outside [1 - eps, 1 + eps]
+      charts/approx_kl mean((r - 1) - log r), an estimate of KL(pi_old || pi) that is never negative
+    """
+    old_logp, old_values = old_logp.detach(), old_values.detach()
+    advantages, returns = advantages.detach(), returns.detach()
+    eps = cfg.clip_eps
+    log_ratio = dist.log_prob(actions) - old_logp
+    ratio = log_ratio.exp()
+    # L^CLIP = E[min(r A, clip(r, 1 - eps, 1 + eps) A)] (Schulman et al. 2017, eq. 7), ascended by descending -L.
+    policy_loss = -torch.min(ratio * advantages, ratio.clamp(1 - eps, 1 + eps) * advantages).mean()
+    value_loss = (values - returns).pow(2)
+    if cfg.clip_value:
+        # torch-ac's: the pessimistic of the errors of V and of V kept within eps of old V.
+        clipped = old_values + (values - old_values).clamp(-eps, eps)
+        value_loss = torch.max(value_loss, (clipped - returns).pow(2))
+    value_loss = value_loss.mean()
+    entropy_loss = -dist.entropy().mean()
+    loss = policy_loss + cfg.value_coef * value_loss + cfg.entropy_coef * entropy_loss
+    with torch.no_grad():
+        clip_frac = ((ratio - 1).abs() > eps).float().mean()
+        approx_kl = ((ratio - 1) - log_ratio).mean()  # Schulman's k3 estimator
+    stats = {"losses/policy": policy_loss.item(), "losses/value": value_loss.item(),
+             "losses/entropy": entropy_loss.item(), "losses/total": loss.item(),
+             "charts/clip_frac": clip_frac.item(), "charts/approx_kl": approx_kl.item()}
+    return loss, stats
+
+
+def minibatches(n: int, size: int, generator: torch.Generator | None = None) -> list[torch.Tensor]:
+    """A random permutation of range(n) cut into minibatches of `size` (the last may be smaller)."""
+    return list(torch.randperm(n, generator=generator).split(size))
+
+
+def update(model: nn.Module, optimizer: torch.optim.Optimizer, rollout: Rollout, cfg: PPOConfig,
+           ) -> dict[str, float]:
+    """PPO's epochs on one rollout (a2c.concat_rollouts joins several) -> stats averaged over minibatches.
+
+    A minibatch holds minibatch_size / recurrence chunks of `recurrence` consecutive steps of one env
+    (single steps by default). With use_memory each chunk starts from the memory the model reaches
+    over the rollout before the update (from the rollout's `memory`, reset after a done, as
+    `a2c.evaluate` does), and the gradient flows back through the chunk. Raises ValueError if
+    recurrence does not divide the rollout's T, and RuntimeError if a gradient is not finite, with
+    the weights and the optimizer as they were before the update.
+    """
+    T, B = rollout.num_steps, rollout.num_envs
+    if T % cfg.recurrence:
+        raise ValueError(f"PPO recurrence {cfg.recurrence} does not divide the rollout's {T} steps")
+    with torch.no_grad():
+        _, old_values, last_value, memories = evaluate(model, rollout)
+    device = old_values.device
+    images, directions, tokens, actions, rewards, dones, old_logp = (
+        as_tensor(a, device) for a in (rollout.images, rollout.directions, rollout.tokens, rollout.actions,
+                                       rollout.rewards, rollout.dones, rollout.logp))
+    actions = actions.long()
+    advantages, returns = gae(rewards, old_values, dones, last_value, cfg.gamma, cfg.gae_lambda)
+    if cfg.normalize_advantages:
+        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    keep = (~dones).float().unsqueeze(2)  # T x B x 1
+
+    # Chunk c starts at step (c // B) * recurrence of env c % B.
+    num_chunks, per_minibatch = (T // cfg.recurrence) * B, cfg.minibatch_size // cfg.recurrence
+    saved = ([p.detach().clone() for p in model.parameters()], copy.deepcopy(optimizer.state_dict()))
+    totals: dict[str, float] = {}
+    steps = 0
+    try:
+        for _ in range(cfg.epochs):
+            for chunks in minibatches(num_chunks, per_minibatch):
+                start, env = (chunks // B) * cfg.recurrence, chunks % B
+                memory = None if memories is None else memories[start, env]
+                logits, values = [], []
+                for i in range(cfg.recurrence):  # BPTT through the chunk's steps
+                    t = start + i
+                    dist, value, memory = model(images[t, env], directions[t, env], tokens[t, env], memory)
+                    logits.append(dist.logits)
+                    values.append(value)
+                    if memory is not None:
+                        memory = memory * keep[t, env]
+                # recurrence x n samples, step i of chunk j at (start[j] + i, env[j])
+                t = start + torch.arange(cfg.recurrence, device=device).unsqueeze(1)
+                loss, stats = ppo_loss(Categorical(logits=torch.stack(logits), validate_args=False),
+                                       torch.stack(values), actions[t, env], old_logp[t, env], old_values[t, env],
+                                       advantages[t, env], returns[t, env], cfg)
+                optimizer.zero_grad()
+                loss.backward()
+                grad_norm = nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm, error_if_nonfinite=True)
+                optimizer.step()
+                stats["charts/grad_norm"] = grad_norm.item()
+                for key, value in stats.items():
+                    totals[key] = totals.get(key, 0.0) + value
+                steps += 1
+    except RuntimeError:
+        # Earlier minibatches have stepped: put everything back, so that a refused update changes nothing.
+        with torch.no_grad():
+            for p, before in zip(model.parameters(), saved[0]):
+                p.copy_(before)
+        optimizer.load_state_dict(saved[1])
+        raise
+    stats = {key: total / steps for key, total in totals.items()}
+    stats["charts/entropy"] = -stats["losses/entropy"]
+    stats["charts/value_mean"] = old_values.mean().item()
+    return stats

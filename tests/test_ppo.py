@@ -1,0 +1,228 @@
+"""PPO's clipped losses, minibatches and update, checked against numbers worked out by hand."""
+
+import copy
+import math
+
+import numpy as np
+import pytest
+import torch
+from torch.distributions import Categorical
+
+from common.rl.a2c import evaluate, gae
+from common.rl.ppo import PPOConfig, make_optimizer, minibatches, ppo_loss, update
+from tests.test_a2c import make_model, make_rollout, t
+
+pytestmark = pytest.mark.timeout(60)
+
+EPS = 0.2
+# (ratio, advantage) -> min(r A, clip(r, 0.8, 1.2) A), by hand:
+CASES = [
+    (1.1, 1.0, 1.1),   # inside the range: r A
+    (1.5, 1.0, 1.2),   # above, A > 0: clipped to 1.2 A (pessimistic side)
+    (0.5, 1.0, 0.5),   # below, A > 0: r A = 0.5 is the smaller
+    (0.5, -1.0, -0.8),  # below, A < 0: clipped to 0.8 A (pessimistic side)
+    (1.5, -1.0, -1.5),  # above, A < 0: r A = -1.5 is the smaller
+    (0.9, -2.0, -1.8),  # inside: r A
+]
+CLIPPED = [False, True, False, True, False, False]  # where the clipped term is the one taken
+
+
+def surrogate_inputs(logits=None):
+    """A Categorical over 3 actions, action 0 taken with p = 0.5, and old log-probs giving CASES' ratios."""
+    n = len(CASES)
+    logits = torch.log(t([[0.5, 0.25, 0.25]] * n)) if logits is None else logits
+    dist = Categorical(logits=logits)
+    actions = torch.zeros(n, dtype=torch.long)
+    old_logp = math.log(0.5) - torch.log(t([r for r, _, _ in CASES]))
+    advantages = t([a for _, a, _ in CASES])
+    return dist, actions, old_logp, advantages
+
+
+def test_clipped_surrogate_hand_computed():
+    dist, actions, old_logp, advantages = surrogate_inputs()
+    zeros = torch.zeros(len(CASES))
+    cfg = PPOConfig(clip_eps=EPS, entropy_coef=0.0)
+    loss, stats = ppo_loss(dist, zeros, actions, old_logp, zeros, advantages, zeros, cfg)
+    expected = -sum(m for _, _, m in CASES) / len(CASES)  # -(1.1 + 1.2 + 0.5 - 0.8 - 1.5 - 1.8) / 6
+    assert stats["losses/policy"] == pytest.approx(expected, rel=1e-6)
+    assert stats["losses/value"] == 0.0
+    assert loss.item() == pytest.approx(expected, rel=1e-6)
+    assert stats["losses/total"] == pytest.approx(expected, rel=1e-6)
+    assert stats["charts/clip_frac"] == pytest.approx(4 / 6)  # 1.5, 0.5, 0.5 and 1.5 are outside [0.8, 1.2]
+    kl = sum(r - 1 - math.log(r) for r, _, _ in CASES) / len(CASES)
+    assert stats["charts/approx_kl"] == pytest.approx(kl, rel=1e-5)
+    entropy = -(0.5 * math.log(0.5) + 0.5 * math.log(0.25))
+    assert stats["losses/entropy"] == pytest.approx(-entropy, rel=1e-6)
+
+
+def test_no_policy_gradient_where_the_ratio_is_clipped():
+    logits = torch.log(t([[0.5, 0.25, 0.25]] * len(CASES))).requires_grad_()
+    dist, actions, old_logp, advantages = surrogate_inputs(logits)
+    zeros = torch.zeros(len(CASES))
+    cfg = PPOConfig(clip_eps=EPS, entropy_coef=0.0, value_coef=0.0)
+    loss, _ = ppo_loss(dist, zeros, actions, old_logp, zeros, advantages, zeros, cfg)
+    loss.backward()
+    for row, clipped in zip(logits.grad, CLIPPED):
+        assert (row.abs().max().item() == 0.0) == clipped, (row, clipped)
+
+
+@pytest.mark.parametrize("clip_value", [True, False])
+def test_value_clipping(clip_value):
+    # old V = 0, return 1, eps 0.2. V = 0.5: (0.5-1)^2 = 0.25, clipped V 0.2: 0.64, the larger taken
+    # (and no gradient through the clamp); V = -0.5: 2.25 against 1.44; V = 0.1 is inside: 0.81.
+    values = t([0.5, -0.5, 0.1]).requires_grad_()
+    dist = Categorical(logits=torch.zeros(3, 5))
+    actions = torch.zeros(3, dtype=torch.long)
+    logp = dist.log_prob(actions)
+    cfg = PPOConfig(clip_eps=EPS, value_coef=1.0, entropy_coef=0.0, clip_value=clip_value)
+    loss, stats = ppo_loss(dist, values, actions, logp, torch.zeros(3), torch.zeros(3), torch.ones(3), cfg)
+    loss.backward()
+    if clip_value:
+        assert stats["losses/value"] == pytest.approx((0.64 + 2.25 + 0.81) / 3, rel=1e-6)
+        torch.testing.assert_close(values.grad, t([0.0, -3.0, -1.8]) / 3)
+    else:
+        assert stats["losses/value"] == pytest.approx((0.25 + 2.25 + 0.81) / 3, rel=1e-6)
+        torch.testing.assert_close(values.grad, t([-1.0, -3.0, -1.8]) / 3)
+
+
+@pytest.mark.parametrize("kwargs, field, allowed", [
+    (dict(lr=0.0), "lr", "> 0"), (dict(adam_eps=-1.0), "adam_eps", "> 0"),
+    (dict(gamma=1.5), "gamma", r"in \[0, 1\]"), (dict(gae_lambda=-0.1), "gae_lambda", r"in \[0, 1\]"),
+    (dict(entropy_coef=-1.0), "entropy_coef", ">= 0"), (dict(value_coef=float("nan")), "value_coef", ">= 0"),
+    (dict(max_grad_norm=0.0), "max_grad_norm", "> 0"), (dict(clip_eps=0.0), "clip_eps", "> 0"),
+    (dict(epochs=0), "epochs", "an integer >= 1"), (dict(epochs=2.5), "epochs", "an integer >= 1"),
+    (dict(minibatch_size=0), "minibatch_size", "an integer >= 1"),
+    (dict(frames_per_env=0), "frames_per_env", "an integer >= 1"),
+    (dict(recurrence=0), "recurrence", "an integer >= 1"),
+    (dict(recurrence=3), "recurrence", r"a divisor of frames_per_env \(128\)"),
+    (dict(recurrence=4, minibatch_size=6), "minibatch_size", r"a multiple of recurrence \(4\)"),
+])
+def test_config_validation(kwargs, field, allowed):
+    with pytest.raises(ValueError, match=rf"PPOConfig\.{field} must be {allowed}, got"):
+        PPOConfig(**kwargs)
+
+
+def test_config_defaults_are_torch_acs_ppo():
+    cfg = PPOConfig()
+    assert (cfg.lr, cfg.adam_eps, cfg.gamma, cfg.gae_lambda, cfg.entropy_coef, cfg.value_coef, cfg.max_grad_norm,
+            cfg.clip_eps, cfg.epochs, cfg.minibatch_size, cfg.frames_per_env, cfg.recurrence, cfg.clip_value,
+            cfg.normalize_advantages) == (1e-3, 1e-8, 0.99, 0.95, 0.01, 0.5, 0.5, 0.2, 4, 256, 128, 1, True, False)
+    assert isinstance(make_optimizer([torch.nn.Parameter(torch.zeros(1))], cfg), torch.optim.Adam)
+
+
+def test_minibatches_partition():
+    batches = minibatches(23, 5, torch.Generator().manual_seed(0))
+    assert [len(b) for b in batches] == [5, 5, 5, 5, 3]
+    assert sorted(torch.cat(batches).tolist()) == list(range(23))
+    assert torch.cat(batches).tolist() != list(range(23))  # shuffled
+
+
+@pytest.mark.parametrize("use_memory, recurrence, minibatch_size, per_epoch", [
+    (False, 1, 6, 4),  # 20 single steps in minibatches of 6, 6, 6, 2
+    (True, 5, 10, 2),  # 4 chunks of 5 steps, two per minibatch
+])
+def test_each_epoch_trains_on_every_sample_once(monkeypatch, use_memory, recurrence, minibatch_size, per_epoch):
+    # The old log-probs are all different, so each minibatch's say which samples it holds.
+    import common.rl.ppo as ppo
+
+    seen = []
+
+    def spy(dist, values, actions, old_logp, *rest):
+        seen.append(old_logp.detach().clone())
+        return real(dist, values, actions, old_logp, *rest)
+
+    real = ppo.ppo_loss
+    monkeypatch.setattr(ppo, "ppo_loss", spy)
+    rollout = make_rollout(T=5, B=4)
+    rollout.logp = (-1.0 - 0.01 * np.arange(20).reshape(5, 4)).astype(np.float32)
+    model = make_model(use_memory=use_memory, memory_size=16)
+    cfg = PPOConfig(epochs=3, frames_per_env=5, recurrence=recurrence, minibatch_size=minibatch_size)
+    update(model, make_optimizer(model.parameters(), cfg), rollout, cfg)
+    assert len(seen) == 3 * per_epoch
+    for epoch in range(3):
+        batch = seen[epoch * per_epoch:(epoch + 1) * per_epoch]
+        np.testing.assert_array_equal(np.sort(torch.cat([b.flatten() for b in batch]).numpy()),
+                                      np.sort(rollout.logp.flatten()))
+        assert all(b.shape[0] == recurrence for b in batch)  # [recurrence, chunks]
+        if recurrence > 1:
+            for chunk in torch.cat(batch, dim=1).T:  # consecutive steps of one env
+                assert any(np.array_equal(chunk.numpy(), rollout.logp[:, env]) for env in range(4))
+
+
+def memory_rollout(seed=0):
+    rollout = make_rollout(T=5, B=4, reward=1.0, seed=seed)  # env 0 ends an episode after step 2
+    rollout.memory = np.random.default_rng(seed).normal(size=(4, 32)).astype(np.float32)
+    return rollout
+
+
+def test_one_chunk_per_env_is_the_full_sequence_computation():
+    # recurrence = T: each chunk is an env's whole rollout, from the worker's memory, so the one
+    # minibatch must give the loss and the gradient (SGD: params - lr * grad) of a pass over the
+    # whole sequence with back-propagation through time.
+    cfg = PPOConfig(frames_per_env=5, recurrence=5, minibatch_size=20, epochs=1, max_grad_norm=1e6)
+    rollout = memory_rollout()
+    model = make_model(use_memory=True, memory_size=16)
+    ref = copy.deepcopy(model)
+    stats = update(model, torch.optim.SGD(model.parameters(), lr=0.5), rollout, cfg)
+
+    dist, values, last_value, _ = evaluate(ref, rollout)
+    rewards, dones = torch.from_numpy(rollout.rewards), torch.from_numpy(rollout.dones)
+    adv, ret = gae(rewards, values.detach(), dones, last_value, cfg.gamma, cfg.gae_lambda)
+    loss, ref_stats = ppo_loss(dist, values, torch.from_numpy(rollout.actions).long(), torch.from_numpy(rollout.logp),
+                               values.detach(), adv, ret, cfg)
+    loss.backward()
+    torch.optim.SGD(ref.parameters(), lr=0.5).step()
+    for key in ("losses/total", "losses/policy", "losses/value", "losses/entropy"):
+        assert stats[key] == pytest.approx(ref_stats[key], rel=1e-5, abs=1e-7), key
+    for p, q in zip(model.parameters(), ref.parameters()):
+        torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-6)
+
+    # Single steps (no BPTT) give the same loss but not the same gradient: the test tells them apart.
+    one_step = PPOConfig(frames_per_env=5, recurrence=1, minibatch_size=20, epochs=1, max_grad_norm=1e6)
+    shadow = make_model(use_memory=True, memory_size=16)
+    update(shadow, torch.optim.SGD(shadow.parameters(), lr=0.5), rollout, one_step)
+    assert not all(torch.allclose(p, q, rtol=1e-4, atol=1e-6) for p, q in zip(shadow.parameters(), model.parameters()))
+
+
+@pytest.mark.parametrize("use_memory", [False, True])
+def test_update_raises_the_advantaged_action(use_memory):
+    model = make_model(use_memory=use_memory, memory_size=16)
+    cfg = PPOConfig(frames_per_env=5, minibatch_size=10 if use_memory else 8, recurrence=5 if use_memory else 1)
+    rollout = make_rollout(reward=5.0)  # action 3 everywhere, rewarded against a near-zero critic
+    obs = tuple(torch.from_numpy(a[0]) for a in (rollout.images, rollout.directions, rollout.tokens))
+    with torch.no_grad():
+        before = model(*obs)[0].probs[:, 3].mean().item()
+    stats = update(model, make_optimizer(model.parameters(), cfg), rollout, cfg)
+    with torch.no_grad():
+        after = model(*obs)[0].probs[:, 3].mean().item()
+    assert after > before + 1e-3
+    assert set(stats) == {"losses/policy", "losses/value", "losses/entropy", "losses/total", "charts/clip_frac",
+                          "charts/approx_kl", "charts/grad_norm", "charts/entropy", "charts/value_mean"}
+    assert all(math.isfinite(v) for v in stats.values())
+    assert 0 <= stats["charts/clip_frac"] <= 1 and stats["charts/approx_kl"] >= 0
+
+
+def test_a_non_finite_gradient_leaves_the_weights_and_the_optimizer_as_they_were(monkeypatch):
+    import common.rl.ppo as ppo
+
+    model = make_model()
+    cfg = PPOConfig(frames_per_env=5, minibatch_size=2, epochs=1)
+    opt = make_optimizer(model.parameters(), cfg)
+    update(model, opt, make_rollout(seed=1), cfg)  # the optimizer has moments to lose
+    params, state = [p.detach().clone() for p in model.parameters()], copy.deepcopy(opt.state_dict())
+    steps = []
+    real_step = opt.step
+    opt.step = lambda: (steps.append(1), real_step())
+    rollout = make_rollout(seed=2)
+    rollout.rewards[4, 1] = np.nan  # env 1's advantages are NaN, the other envs' are not
+    # Sample c is env c % 4's: env 1's last, so that minibatches step before one fails.
+    order = torch.tensor(sorted(range(20), key=lambda c: c % 4 == 1))
+    monkeypatch.setattr(ppo, "minibatches", lambda n, size: list(order.split(size)))
+    with pytest.raises(RuntimeError, match="non-finite"):
+        update(model, opt, rollout, cfg)
+    assert len(steps) == 7  # seven minibatches of finite samples stepped; the eighth holds env 1's first
+    assert all(torch.equal(a, b) for a, b in zip(params, model.parameters()))
+    after = opt.state_dict()
+    for key, moments in state["state"].items():
+        for name, value in moments.items():
+            assert torch.equal(value, after["state"][key][name]), name
