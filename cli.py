@@ -102,7 +102,7 @@ def up(
         if cfgs["up"].resume:
             from common.agent.training import check_resume
 
-            check_resume(cfgs["up"].folder, cfgs["learner"].model)
+            check_resume(cfgs["up"].folder, cfgs["learner"].model, cfgs["learner"].algo)
     from common.runtime.lifecycle import setup_process
 
     stop = setup_process("up", threads=1, stop_within=60.0)  # its children's stops, then a kill, come first

@@ -1,4 +1,4 @@
-"""Everything in one process, no zenoh: the same env slots, policy and A2C update as the services.
+"""Everything in one process, no zenoh: the same env slots, policy and A2C or PPO update as the services.
 
 The reference the distributed system is benchmarked against, and a quick way to debug the
 algorithm without a network.
@@ -10,17 +10,21 @@ import time
 
 from common.rl.a2c import A2CConfig
 from common.rl.model import ModelConfig
+from common.rl.ppo import PPOConfig
 
 
-def train_local(*, subtask: str, frames: int, envs: int = 16, frames_per_env: int = 5, seed: int = 0,
-                model_cfg: ModelConfig | None = None, a2c_cfg: A2CConfig | None = None, log_every: float = 0.0):
-    """Train for `frames` frames; returns (trainer, stats) with frames/s and the last episodes' success."""
+def train_local(*, subtask: str, frames: int, envs: int = 16, frames_per_env: int | None = None, seed: int = 0,
+                model_cfg: ModelConfig | None = None, a2c_cfg: A2CConfig | None = None, algo: str = "a2c",
+                ppo_cfg: PPOConfig | None = None, log_every: float = 0.0):
+    """Train for `frames` frames with `algo` (a2c or ppo); returns (trainer, stats) with frames/s and
+    the last episodes' success. frames_per_env defaults to the algorithm's config's."""
     from common.agent.policy import Policy
     from common.agent.training import Trainer
     from common.rl.rollout import EnvSlots, collect
 
     model_cfg = model_cfg or ModelConfig()
-    trainer = Trainer(model_cfg, a2c_cfg or A2CConfig(), seed=seed)
+    trainer = Trainer(model_cfg, a2c_cfg, seed=seed, algo=algo, ppo_cfg=ppo_cfg)
+    frames_per_env = frames_per_env or trainer.frames_per_env
     policy = Policy(model_cfg, seed=seed)
     slots = EnvSlots(envs, subtask, seed=seed)
     successes: list[bool] = []

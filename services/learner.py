@@ -1,6 +1,6 @@
-"""The learner: trajectories in, A2C updates, weights and metrics out (docs/architecture.md).
+"""The learner: trajectories in, A2C or PPO updates, weights and metrics out (docs/architecture.md).
 
-Wiring only: the maths lives in `common.rl.a2c` behind `common.agent.training.Trainer`, and the
+Wiring only: the maths lives in `common.rl.a2c` and `common.rl.ppo` behind `common.agent.training.Trainer`, and the
 rules of what an update trains on (sync, pipelined and async rounds, policy lag) in
 `services.rounds`.
 """
@@ -15,8 +15,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from common.agent.training import ALGOS, Algo
 from common.rl.a2c import A2CConfig
 from common.rl.model import ModelConfig
+from common.rl.ppo import PPOConfig
 from common.runtime import run_folder
 from common.wire import messages, topics
 from common.wire.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session, reliable_publisher
@@ -43,7 +45,10 @@ class LearnerConfig:
     """Folder for the checkpoint and metrics files."""
     mode: Mode = "sync"
     """sync: true A2C rounds; pipelined: rounds of rollouts one version old (workers collect the next
-    rollout while the learner updates), V-trace correction; async: no waiting, V-trace correction."""
+    rollout while the learner updates), V-trace correction; async: no waiting, V-trace correction.
+    With algo ppo, no V-trace: PPO's ratios against the behaviour policy correct for the lag."""
+    algo: Algo = "a2c"
+    """The update: a2c (the [a2c] table's settings) or ppo (the [ppo] table's)."""
     max_frames: int = 0
     """Stop after training on this many frames (0: until stopped)."""
     round_timeout_s: float = 5.0
@@ -75,6 +80,7 @@ class LearnerConfig:
     zenoh: ZenohOptions = field(default_factory=ZenohOptions)
     model: ModelConfig = field(default_factory=ModelConfig)
     a2c: A2CConfig = field(default_factory=A2CConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
 
     def __post_init__(self) -> None:
         topics.check_name(self.run, "run")
@@ -89,6 +95,8 @@ class LearnerConfig:
         resolve_device(self.device, "learner.device")
         if self.mode not in MODES:
             raise ValueError(f"learner.mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        if self.algo not in ALGOS:
+            raise ValueError(f"learner.algo must be one of {', '.join(ALGOS)}, got {self.algo!r}")
 
 
 class LiveSet:
@@ -120,7 +128,7 @@ def restore(cfg: LearnerConfig, run_dir: Path):
     from common.runtime.checkpoint import remove_stale_temps
     from common.runtime.runlog import last_row
 
-    trainer = Trainer(cfg.model, cfg.a2c, seed=cfg.seed, device=cfg.device)
+    trainer = Trainer(cfg.model, cfg.a2c, seed=cfg.seed, device=cfg.device, algo=cfg.algo, ppo_cfg=cfg.ppo)
     ckpt = run_dir / run_folder.CHECKPOINT
     for path in (ckpt, run_dir / run_folder.SNAPSHOTS / "*"):
         remove_stale_temps(path)  # left by a kill mid-save: this process is their only writer
@@ -219,7 +227,7 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
             return []
 
         weights_pub.put(latest["payload"])
-        log.info("learner up (%s mode) at version %d", cfg.mode, trainer.version)
+        log.info("learner up (%s, %s mode) at version %d", cfg.algo, cfg.mode, trainer.version)
         last_snapshot = trainer.frames
         try:
             while not stop.is_set() and not (cfg.max_frames and trainer.frames >= cfg.max_frames):
@@ -228,7 +236,7 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
                     break
                 lag = sum(trainer.version - m.policy_version for m in batch) / len(batch)
                 try:
-                    stats = trainer.train([m.rollout() for m in batch], vtrace=cfg.mode != "sync")
+                    stats = trainer.train([m.rollout() for m in batch], vtrace=cfg.mode != "sync" and cfg.algo == "a2c")
                 except FloatingPointError as exc:
                     report.skipped_nonfinite += 1
                     log.error("update skipped, weights unchanged: %s", exc)

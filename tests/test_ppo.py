@@ -1,6 +1,8 @@
-"""PPO's clipped losses, minibatches and update, checked against numbers worked out by hand."""
+"""PPO's clipped losses, minibatches and update, checked against numbers worked out by hand, and PPO
+through the Trainer, the config and a real `tscl up`."""
 
 import copy
+import json
 import math
 
 import numpy as np
@@ -8,9 +10,10 @@ import pytest
 import torch
 from torch.distributions import Categorical
 
-from common.rl.a2c import evaluate, gae
+from common.rl.a2c import A2CConfig, evaluate, gae
+from common.rl.model import ModelConfig
 from common.rl.ppo import PPOConfig, make_optimizer, minibatches, ppo_loss, update
-from tests.test_a2c import make_model, make_rollout, t
+from tests.test_a2c import SIZES, make_model, make_rollout, t
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -226,3 +229,102 @@ def test_a_non_finite_gradient_leaves_the_weights_and_the_optimizer_as_they_were
     for key, moments in state["state"].items():
         for name, value in moments.items():
             assert torch.equal(value, after["state"][key][name]), name
+
+
+def test_trainer_trains_checkpoints_and_refuses_the_other_algos_checkpoint(tmp_path):
+    from common.agent.training import Trainer, check_resume
+
+    model_cfg, ppo_cfg = ModelConfig(**SIZES), PPOConfig(frames_per_env=5, minibatch_size=10, epochs=1)
+    trainer = Trainer(model_cfg, seed=1, algo="ppo", ppo_cfg=ppo_cfg)
+    assert isinstance(trainer.optimizer, torch.optim.Adam) and trainer.weights("sync").frames_per_env == 5
+    stats = trainer.train([make_rollout(B=2, seed=0), make_rollout(B=2, seed=1)], vtrace=False)
+    assert "charts/clip_frac" in stats and (trainer.version, trainer.frames) == (1, 20)
+    with pytest.raises(ValueError, match="V-trace is A2C's"):
+        trainer.train([make_rollout()], vtrace=True)
+    ppo_dir, a2c_dir = tmp_path / "ppo", tmp_path / "a2c"
+    path = trainer.save(ppo_dir)
+
+    resumed = Trainer(model_cfg, algo="ppo", ppo_cfg=ppo_cfg)
+    resumed.load(path)
+    assert (resumed.version, resumed.frames, resumed.updates) == (1, 20, 1)
+    assert all(torch.equal(p, q) for p, q in zip(resumed.model.parameters(), trainer.model.parameters()))
+    assert resumed.optimizer.state_dict()["state"][0]["step"] == trainer.optimizer.state_dict()["state"][0]["step"]
+    resumed.train([make_rollout(B=4, seed=2)], vtrace=False)
+
+    a2c_path = Trainer(model_cfg, A2CConfig()).save(a2c_dir)
+    with pytest.raises(ValueError, match=r"written by a learner with algo = 'a2c', and \[learner\] algo is 'ppo'"):
+        Trainer(model_cfg, algo="ppo").load(a2c_path)
+    with pytest.raises(ValueError, match=r"written by a learner with algo = 'ppo', and \[learner\] algo is 'a2c'"):
+        Trainer(model_cfg).load(path)
+    with pytest.raises(ValueError, match="algo = 'ppo'"):
+        check_resume(ppo_dir, model_cfg, "a2c")
+    check_resume(ppo_dir, model_cfg, "ppo")
+
+    # A checkpoint from before the algorithm was recorded is an A2C learner's.
+    from common.runtime.checkpoint import load_torch, save_torch
+
+    state = load_torch(a2c_path)
+    del state["algo"]
+    save_torch(a2c_path, state)
+    Trainer(model_cfg).load(a2c_path)
+    with pytest.raises(ValueError, match="algo = 'a2c'"):
+        Trainer(model_cfg, algo="ppo").load(a2c_path)
+    with pytest.raises(ValueError, match="algo must be one of a2c, ppo"):
+        Trainer(model_cfg, algo="dqn")
+
+
+def test_resuming_a_ppo_run_as_a2c_is_refused_before_anything_starts(tmp_path):
+    from typer.testing import CliRunner
+
+    from cli import app
+    from common.agent.training import Trainer
+
+    path = Trainer(ModelConfig(), algo="ppo").save(tmp_path)
+    result = CliRunner().invoke(app, ["up", "--run-dir", str(tmp_path), "--resume", "--frames", "1000"])
+    assert result.exit_code == 2, result.output
+    assert "algo = 'ppo', and [learner] algo is 'a2c'" in result.output
+    assert not (tmp_path / "logs").exists() and path.exists()
+
+
+def test_the_config_file_selects_ppo_and_its_table(tmp_path):
+    from common.runtime.config import ConfigError
+    from services import settings
+    from services.up import check_tables
+
+    path = tmp_path / "c.toml"
+    path.write_text('[learner]\nalgo = "ppo"\n\n[ppo]\nepochs = 2\nframes_per_env = 64\n')
+    learner = settings.configs(path, ("learner",))["learner"]
+    assert learner.algo == "ppo" and learner.ppo == PPOConfig(epochs=2, frames_per_env=64)
+    assert learner.a2c == A2CConfig()
+    check_tables(settings.load_toml(path))  # `tscl up` passes both on to its learner
+    settings.check_config(path)
+    assert settings.configs(None, ("learner",))["learner"].algo == "a2c"
+    path.write_text('[learner]\nalgo = "dqn"\n')
+    with pytest.raises(ConfigError, match="learner.algo must be one of a2c, ppo; got 'dqn'"):
+        settings.configs(path, ("learner",))
+    path.write_text('[ppo]\nrecurrence = 3\n')
+    with pytest.raises(ConfigError, match=r"PPOConfig.recurrence must be a divisor of frames_per_env \(128\)"):
+        settings.configs(path, ("learner",))
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(150)
+def test_up_trains_with_ppo(procs, endpoint, tmp_path):
+    from tests.test_distributed import metrics
+
+    config = tmp_path / "ppo.toml"
+    config.write_text('[learner]\nalgo = "ppo"\n\n[ppo]\nframes_per_env = 32\nminibatch_size = 128\n')
+    run_dir = tmp_path / "up"
+    up = procs.start("up", "--listen", endpoint, "--run", "p", "--run-dir", str(run_dir), "--workers", "1",
+                     "--envs-per-worker", "16", "--frames", "8192", "--config", str(config), "--no-progress", name="up")
+    assert up.wait(120) == 0, procs.log(up)
+    rows = metrics(run_dir)
+    assert rows[-1]["frames"] >= 8192
+    # Every update trains on one rollout of 16 envs x the [ppo] table's 32 steps, which the worker
+    # learnt from the weights message.
+    assert [r["frames"] for r in rows] == [512 * (i + 1) for i in range(len(rows))]
+    assert all(0 <= r["charts/clip_frac"] <= 1 and math.isfinite(r["charts/approx_kl"]) for r in rows)
+    assert not any("charts/rho_mean" in r for r in rows)
+    learner = json.loads((run_dir / "config.json").read_text())["learner"]
+    assert learner["algo"] == "ppo" and learner["ppo"]["frames_per_env"] == 32
+    assert "learner up (ppo, sync mode)" in (run_dir / "logs" / "learner.log").read_text()

@@ -1,44 +1,70 @@
 """The learner's state: model, optimizer, version and frame counters, and its checkpoint.
 
 Services and the single-process reference both train through `Trainer.train`, so the
-distributed system and the reference run the same A2C code.
+distributed system and the reference run the same A2C (or PPO) code.
 """
 
 from __future__ import annotations
 
 import math
 import time
+import typing
 from pathlib import Path
+from typing import Literal
 
 import torch
 
-from common.rl import a2c
+from common.rl import a2c, ppo
 from common.rl.model import ACModel, ModelConfig, parameters_to_arrays, resolve_device
 from common.rl.rollout import Rollout
 from common.runtime import checkpoint, run_folder
 from common.runtime.config import build, to_dict
 from common.wire import messages
 
+Algo = Literal["a2c", "ppo"]
+ALGOS: tuple[str, ...] = typing.get_args(Algo)
+
 
 class Trainer:
-    def __init__(self, model_cfg: ModelConfig, a2c_cfg: a2c.A2CConfig, seed: int = 0, device: str = "cpu"):
+    """`algo` picks the update (a2c.update or ppo.update) and the config it reads (a2c_cfg or
+    ppo_cfg, their defaults when None); the other config is unused."""
+
+    def __init__(self, model_cfg: ModelConfig, a2c_cfg: a2c.A2CConfig | None = None, seed: int = 0,
+                 device: str = "cpu", *, algo: Algo = "a2c", ppo_cfg: ppo.PPOConfig | None = None):
+        if algo not in ALGOS:
+            raise ValueError(f"algo must be one of {', '.join(ALGOS)}, got {algo!r}")
         torch.manual_seed(seed)  # on the CPU first, so that every device starts from the same weights
         self.model_cfg = model_cfg
-        self.a2c_cfg = a2c_cfg
+        self.algo = algo
+        self.a2c_cfg = a2c_cfg or a2c.A2CConfig()
+        self.ppo_cfg = ppo_cfg or ppo.PPOConfig()
+        self.cfg = self.a2c_cfg if algo == "a2c" else self.ppo_cfg  # the active algorithm's
         self.model = ACModel(model_cfg).to(resolve_device(device, "device"))
-        self.optimizer = a2c.make_optimizer(self.model.parameters(), a2c_cfg)
+        self.optimizer = (a2c if algo == "a2c" else ppo).make_optimizer(self.model.parameters(), self.cfg)
         self.version = 0
         self.frames = 0
         self.updates = 0
 
-    def train(self, rollouts: list[Rollout], *, vtrace: bool) -> dict[str, float]:
-        """One A2C update on the rollouts joined along B; the version goes up by one.
+    @property
+    def frames_per_env(self) -> int:
+        """The rollout length (T) the active algorithm's config asks workers for."""
+        return self.cfg.frames_per_env
 
-        Raises FloatingPointError, with the weights unchanged, if the gradient is not finite.
+    def train(self, rollouts: list[Rollout], *, vtrace: bool) -> dict[str, float]:
+        """One A2C update, or PPO's epochs, on the rollouts joined along B; the version goes up by one.
+
+        vtrace is A2C's correction for policy lag; PPO refuses it (its ratios against the behaviour
+        policy already correct for lag). Raises FloatingPointError, with the weights unchanged, if
+        a gradient is not finite.
         """
+        if vtrace and self.algo != "a2c":
+            raise ValueError(f"V-trace is A2C's; {self.algo} corrects for policy lag by itself")
         batch = a2c.concat_rollouts(rollouts) if len(rollouts) > 1 else rollouts[0]
         try:
-            stats = a2c.update(self.model, self.optimizer, batch, self.a2c_cfg, vtrace=vtrace)
+            if self.algo == "a2c":
+                stats = a2c.update(self.model, self.optimizer, batch, self.a2c_cfg, vtrace=vtrace)
+            else:
+                stats = ppo.update(self.model, self.optimizer, batch, self.ppo_cfg)
         except RuntimeError as exc:
             if "non-finite" not in str(exc):
                 raise
@@ -52,7 +78,7 @@ class Trainer:
     def weights(self, mode: str) -> messages.Weights:
         """The weights message for workers of a learner in `mode` (sync, pipelined or async)."""
         return messages.make_weights(self.version, self.frames, parameters_to_arrays(self.model), mode != "async",
-                                     pipeline=mode == "pipelined", frames_per_env=self.a2c_cfg.frames_per_env)
+                                     pipeline=mode == "pipelined", frames_per_env=self.frames_per_env)
 
     def params_finite(self) -> bool:
         return all(math.isfinite(float(p.sum())) for p in self.model.parameters())
@@ -62,6 +88,7 @@ class Trainer:
         checkpoint.save_torch(path, {
             "model": self.model.state_dict(),
             "model_config": to_dict(self.model_cfg),
+            "algo": self.algo,
             "optimizer": self.optimizer.state_dict(),
             "version": self.version,
             "frames": self.frames,
@@ -76,6 +103,7 @@ class Trainer:
     def load(self, path: Path) -> None:
         state, saved = read_checkpoint(path)
         check_model(path, self.model_cfg, saved)
+        check_algo(path, self.algo, state)
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.version, self.frames, self.updates = int(state["version"]), int(state["frames"]), int(state["updates"])
@@ -106,12 +134,24 @@ def check_model(path: str | Path, model_cfg: ModelConfig, saved: ModelConfig | N
                          f"with the run's [model] table (its config.json), or start a new run folder")
 
 
-def check_resume(run_dir: str | Path, model_cfg: ModelConfig) -> None:
-    """Before resuming a run: its checkpoint, if any, must hold the model the config gives, or the
-    learner would fail at every restart (ValueError naming the options that differ)."""
+def check_algo(path: str | Path, algo: str, state: dict) -> None:
+    """ValueError naming both if the checkpoint at `path` (contents `state`) was trained by another
+    algorithm than `algo`: its optimizer state is another optimizer's. One written before checkpoints
+    kept their algorithm is A2C's."""
+    saved = state.get("algo", "a2c")
+    if saved != algo:
+        raise ValueError(f"{path} was written by a learner with algo = {saved!r}, and [learner] algo is {algo!r}: "
+                         f"resume with algo = {saved!r} (the run's config.json), or start a new run folder")
+
+
+def check_resume(run_dir: str | Path, model_cfg: ModelConfig, algo: str = "a2c") -> None:
+    """Before resuming a run: its checkpoint, if any, must hold the model the config gives and come
+    from the same algorithm, or the learner would fail at every restart (ValueError naming what differs)."""
     path = Path(run_dir) / run_folder.CHECKPOINT
     if path.is_file():
-        check_model(path, model_cfg, read_checkpoint(path)[1])
+        state, saved = read_checkpoint(path)
+        check_model(path, model_cfg, saved)
+        check_algo(path, algo, state)
 
 
 def save_snapshot(folder: Path, model: ACModel, version: int, frames: int) -> Path:

@@ -19,7 +19,7 @@ class Rollout:
       actions     uint8   [T, B]           action taken (0..4)
       rewards     float32 [T, B]           reward received after the action
       dones       bool    [T, B]           the episode ended after this action (terminated or truncated)
-      logp        float32 [T, B]           log pi_behaviour(action | obs), for V-trace
+      logp        float32 [T, B]           log pi_behaviour(action | obs), for V-trace and PPO's ratios
       last_images uint8   [B, 7, 7, 3]     observation after the last step, to bootstrap V
       last_directions uint8 [B]
       last_tokens uint8   [B, L]

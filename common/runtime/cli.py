@@ -15,7 +15,7 @@ import typer
 RunOpt = Annotated[Optional[str], typer.Option("--run", help="Run name; keys live under tscl/<run>/.")]
 ConnectOpt = Annotated[Optional[list[str]], typer.Option("--connect", help="zenoh endpoint to connect to (repeatable), e.g. tcp/10.0.0.5:7447.")]
 ZenohConfigOpt = Annotated[Optional[Path], typer.Option("--zenoh-config", help="zenoh JSON5 config file (TLS, auth, access control).")]
-ConfigOpt = Annotated[Optional[Path], typer.Option("--config", help="TOML file with tables up, learner, worker, teacher, curriculum, eval, model, a2c, zenoh (any others are refused).")]
+ConfigOpt = Annotated[Optional[Path], typer.Option("--config", help="TOML file with tables up, learner, worker, teacher, curriculum, eval, model, a2c, ppo, zenoh (any others are refused).")]
 RunDirOpt = Annotated[Optional[Path], typer.Option("--run-dir", help="Run folder for checkpoints, logs and metrics.")]
 DeviceOpt = Annotated[Optional[str], typer.Option("--device", help="torch device of the learner (and evaluator): cpu, cuda, cuda:1, ...")]
 ModeOpt = Annotated[Optional[str], typer.Option("--mode", help="sync (true A2C rounds), pipelined (rounds one version behind, V-trace) or async (V-trace).")]
