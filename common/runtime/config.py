@@ -1,6 +1,6 @@
 """Config dataclasses built from defaults, a TOML file and CLI overrides, validated in one place.
 
-A TOML file has one table per dataclass section (`[learner]`, `[worker]`, `[a2c]`, `[model]`,
+A TOML file has one table per dataclass section (`[learner]`, `[worker]`, `[a2c]`, `[ppo]`, `[model]`,
 `[zenoh]`, `[up]`, `[teacher]`). Every value is type-checked against the dataclass field;
 an unknown key, a wrong type or a value the dataclass rejects raises `ConfigError` with one
 line naming the field, which the CLI prints before exiting with status 2.
@@ -78,7 +78,7 @@ def assemble(classes: dict[str, type], data: dict[str, Any], cli: dict[str, dict
              tables: tuple[str, ...], where: str = "config file") -> dict[str, Any]:
     """Build each class of `classes` ({table: dataclass}) from a TOML file's tables and the CLI's options.
 
-    The rule, for every class alike: a nested section (`model`, `a2c`, `zenoh`, `curriculum`) is
+    The rule, for every class alike: a nested section (`model`, `a2c`, `ppo`, `zenoh`, `curriculum`) is
     filled from the table of its name, shared by every class that has one; then the class's own
     table; then the CLI's options ({table: {key: value}}, the options given), each over the last.
     A table not in `tables` is refused: misspelt, it would be ignored and the run go on without it.
