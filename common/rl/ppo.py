@@ -167,6 +167,7 @@ def update(model: nn.Module, optimizer: torch.optim.Optimizer, rollout: Rollout,
     try:
         for _ in range(cfg.epochs):
             for chunks in minibatches(num_chunks, per_minibatch):
+                chunks = chunks.to(device)
                 start, env = (chunks // B) * cfg.recurrence, chunks % B
                 memory = None if memories is None else memories[start, env]
                 logits, values = [], []
