@@ -19,7 +19,7 @@ class Rollout:
       actions     uint8   [T, B]           action taken (0..4)
       rewards     float32 [T, B]           reward received after the action
       dones       bool    [T, B]           the episode ended after this action (terminated or truncated)
-      logp        float32 [T, B]           log pi_behaviour(action | obs), for V-trace
+      logp        float32 [T, B]           log pi_behaviour(action | obs), for V-trace and PPO's ratios
       last_images uint8   [B, 7, 7, 3]     observation after the last step, to bootstrap V
       last_directions uint8 [B]
       last_tokens uint8   [B, L]
@@ -166,7 +166,7 @@ def collect(slots: EnvSlots, policy, num_steps: int, memory: np.ndarray | None =
 
     `policy(images, directions, tokens, memory) -> (actions, logp, memory)` (numpy; memory None
     for a memoryless model). The memory of a slot whose episode ended restarts from zero, as the
-    learner's replay of the rollout does (`a2c._evaluate`); pass the returned memory back in.
+    learner's replay of the rollout does (`a2c.evaluate`); pass the returned memory back in.
     """
     images, directions, tokens = slots.observe()
     T, B = num_steps, len(slots)
