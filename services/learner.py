@@ -14,7 +14,7 @@ import time
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Callable, Literal
 
 from common.agent.training import ALGOS, Algo
 from common.rl.a2c import A2CConfig
@@ -190,6 +190,63 @@ class Report:
             values={k: float(v) for k, v in values.items()})))
 
 
+class _Intake:
+    """What reaches the learner: rollouts, checked and batched by the mode's rules (services.rounds),
+    the live workers, and (async) the credits that hold the workers back."""
+
+    def __init__(self, cfg: LearnerConfig):
+        self.mode = cfg.mode
+        self.rejections, self.inbox, self.live = Rejections(log), Inbox(cfg.inbox_capacity, cfg.max_message_bytes), LiveSet()
+        self.check = RolloutCheck(cfg.model)
+        self.rounds = Rounds(cfg.mode, max_policy_lag=cfg.max_policy_lag, max_rollouts=cfg.max_rollouts_per_update,
+                             round_timeout_s=cfg.round_timeout_s)
+        self.credits = None if cfg.mode != "async" or cfg.credits == -1 else Credits(
+            min(cfg.credits or max(cfg.max_policy_lag, 1), cfg.inbox_capacity))
+
+    def weights(self, trainer) -> bytes:
+        """The weights message of the trainer as it is now, with the credits granted from now on."""
+        w = trainer.weights(self.mode)
+        return messages.encode(w if self.credits is None else dataclasses.replace(
+            w, credits=self.credits.grant(self.live.snapshot()), credit_epoch=self.credits.epoch))
+
+    def next_batch(self, version: int, stop: threading.Event, on_idle: Callable[[], None]) -> list[messages.Trajectory]:
+        """Block until there is something to train on at `version` (or stop: []); `on_idle` every
+        Report.IDLE_S in between (it sees the `idle` test itself)."""
+        self.rounds.start(version)
+        while not stop.is_set():
+            item = self.inbox.get(timeout=0.1)
+            on_idle()
+            msg = None if item is None else decode_or_count(item[1], item[0], messages.Trajectory, self.rejections, self.check)
+            if msg is not None and self.credits is not None:
+                self.credits.arrived(msg.worker, msg.seq)
+            batch = (msg is not None and self.rounds.offer(msg, len(self.inbox) == 0)) or self.rounds.poll(self.live.snapshot())
+            if batch:
+                if self.rounds.left_out:
+                    log.info("round %d went ahead without %s", version, ", ".join(sorted(self.rounds.left_out)))
+                return batch
+        return []
+
+
+class _Saves:
+    """The checkpoint every `checkpoint_every` updates and at the end, the snapshots at multiples of
+    `snapshot_every` frames; a full or read-only disk costs them (logged, counted, retried), never the run."""
+
+    def __init__(self, cfg: LearnerConfig, run_dir: Path, trainer, faults):
+        self.cfg, self.run_dir, self.trainer, self.faults = cfg, run_dir, trainer, faults
+        self.last_snapshot = trainer.frames
+
+    def after_update(self) -> None:
+        t, every = self.trainer, self.cfg.snapshot_every
+        if t.updates % self.cfg.checkpoint_every == 0:
+            self.checkpoint()
+        if every and t.frames // every > self.last_snapshot // every:
+            if self.faults.attempt(self.run_dir / run_folder.SNAPSHOTS, t.snapshot, self.run_dir):
+                self.last_snapshot = t.frames
+
+    def checkpoint(self) -> None:
+        self.faults.attempt(self.run_dir / run_folder.CHECKPOINT, self.trainer.save, self.run_dir)
+
+
 def run(cfg: LearnerConfig, stop: threading.Event) -> int:
     """Train until `stop` is set or `max_frames` is reached; returns the final version."""
     from common.runtime.checkpoint import DiskFaults
@@ -197,58 +254,32 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
 
     run_dir = Path(cfg.run_dir)
     trainer = restore(cfg, run_dir)
-    # A full or read-only disk costs checkpoints and rows (logged, counted, retried), never the run.
     faults = DiskFaults(log)
     runlog = RunLog(run_dir, run_folder.LEARNER_METRICS, METRIC_COLUMNS, faults, tensorboard=cfg.tensorboard)
-    rejections, inbox, live = Rejections(log), Inbox(cfg.inbox_capacity, cfg.max_message_bytes), LiveSet()
-    check = RolloutCheck(cfg.model)
-    rounds = Rounds(cfg.mode, max_policy_lag=cfg.max_policy_lag, max_rollouts=cfg.max_rollouts_per_update,
-                    round_timeout_s=cfg.round_timeout_s)
-    credits = None if cfg.mode != "async" or cfg.credits == -1 else Credits(
-        min(cfg.credits or max(cfg.max_policy_lag, 1), cfg.inbox_capacity))
-
-    def weights_payload() -> bytes:
-        w = trainer.weights(cfg.mode)
-        return messages.encode(w if credits is None else dataclasses.replace(w, credits=credits.grant(live.snapshot())))
-
-    latest = {"payload": weights_payload()}
-
+    intake, saves = _Intake(cfg), _Saves(cfg, run_dir, trainer, faults)
+    latest = {"payload": intake.weights(trainer)}
     with open_session(cfg.zenoh) as session:
         weights_pub = reliable_publisher(session, topics.weights(cfg.run))
-        report = Report(trainer, rounds, inbox, rejections, faults, session.declare_publisher(topics.metrics(cfg.run, "learner")))
-        session.declare_subscriber(topics.trajectories(cfg.run), inbox)
-        session.liveliness().declare_subscriber(topics.alive(cfg.run, "worker"), live, history=True)
+        report = Report(trainer, intake.rounds, intake.inbox, intake.rejections, faults,
+                        session.declare_publisher(topics.metrics(cfg.run, "learner")))
+        session.declare_subscriber(topics.trajectories(cfg.run), intake.inbox)
+        session.liveliness().declare_subscriber(topics.alive(cfg.run, "worker"), intake.live, history=True)
         session.declare_queryable(topics.weights(cfg.run), lambda q: q.reply(q.key_expr, latest["payload"]))
         token = session.liveliness().declare_token(topics.alive(cfg.run, "learner", "learner"))
 
-        def next_batch() -> list[messages.Trajectory]:
-            """Block until there is something to train on (or stop), by the mode's rules (services.rounds)."""
-            rounds.start(trainer.version)
-            while not stop.is_set():
-                item = inbox.get(timeout=0.1)
-                if report.idle():
-                    # Show the counters, and broadcast the weights again, since a worker that
-                    # missed the last ones only sends rollouts this learner drops as stale.
-                    report.publish(report.counters())
-                    if credits is not None:
-                        latest["payload"] = weights_payload()  # with credits for the workers that came since
-                    weights_pub.put(latest["payload"])
-                msg = None if item is None else decode_or_count(item[1], item[0], messages.Trajectory, rejections, check)
-                if msg is not None and credits is not None:
-                    credits.arrived(msg.worker, msg.seq)
-                batch = (msg is not None and rounds.offer(msg, len(inbox) == 0)) or rounds.poll(live.snapshot())
-                if batch:
-                    if rounds.left_out:
-                        log.info("round %d went ahead without %s", trainer.version, ", ".join(sorted(rounds.left_out)))
-                    return batch
-            return []
+        def on_idle() -> None:
+            if report.idle():
+                # Show the counters, and broadcast the weights again (with credits for the workers that came
+                # since), since a worker that missed the last ones only sends rollouts this learner drops as stale.
+                report.publish(report.counters())
+                latest["payload"] = intake.weights(trainer)
+                weights_pub.put(latest["payload"])
 
         weights_pub.put(latest["payload"])
         log.info("learner up (%s, %s mode) at version %d", cfg.algo, cfg.mode, trainer.version)
-        last_snapshot = trainer.frames
         try:
             while not stop.is_set() and not (cfg.max_frames and trainer.frames >= cfg.max_frames):
-                batch = next_batch()
+                batch = intake.next_batch(trainer.version, stop, on_idle)
                 if not batch:
                     break
                 lag = sum(trainer.version - m.policy_version for m in batch) / len(batch)
@@ -262,16 +293,12 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
                 # The row first: a restart continues from the log's last version and frames, so weights
                 # published before their row and then lost to a kill would make both go back on the wire.
                 runlog.write(trainer.frames, row)
-                latest["payload"] = weights_payload()
+                latest["payload"] = intake.weights(trainer)
                 weights_pub.put(latest["payload"])
                 report.publish({k: v for k, v in row.items() if "/" in k})
-                if trainer.updates % cfg.checkpoint_every == 0:
-                    faults.attempt(run_dir / run_folder.CHECKPOINT, trainer.save, run_dir)
-                if cfg.snapshot_every and trainer.frames // cfg.snapshot_every > last_snapshot // cfg.snapshot_every:
-                    if faults.attempt(run_dir / run_folder.SNAPSHOTS, trainer.snapshot, run_dir):
-                        last_snapshot = trainer.frames
+                saves.after_update()
         finally:
-            faults.attempt(run_dir / run_folder.CHECKPOINT, trainer.save, run_dir)
+            saves.checkpoint()
             runlog.close()
             token.undeclare()
             log.info("learner stopped at version %d, %d frames", trainer.version, trainer.frames)

@@ -9,6 +9,7 @@ policy lag"); `Credits` keeps async workers from making rollouts the learner wou
 from __future__ import annotations
 
 import collections
+import secrets
 import time
 from typing import Callable
 
@@ -103,31 +104,36 @@ class Credits:
     after it arrives before it (workers of about the same speed): every update in between trains
     at least one of the L - 1 others outstanding when it started. A freed credit goes to the live
     worker with the fewest outstanding, then the fewest granted, so with more workers than
-    credits they take turns. Credits travel in the weights message (`credits`); the worker side
-    is `services.worker.Following.may_send`.
+    credits they take turns. Credits travel in the weights message (`credits`, counted since
+    `epoch`, this learner's start); the worker side is `services.worker.Following.may_send`.
 
-    Seq numbers are a worker process's own (from 0): a worker that is gone from the live set is
-    forgotten, and one whose seq goes back (restarted under the same id) starts again. Credits
-    out for `reclaim_after_s` with nothing arriving (a lost rollout, a stalled worker) return
-    to the pool, so a lost message never starves the run.
+    A worker gone from the live set is forgotten; one whose seq goes back (a new process under
+    the same id) is counted from its first rollout; a gap in a worker's seqs (rollouts lost on
+    the way) counts as arrived. Credits out for `reclaim_after_s` with nothing arriving from
+    their worker (a stalled worker) return to the pool, so a lost message never starves the run.
     """
 
-    def __init__(self, budget: int, *, reclaim_after_s: float = 30.0, clock: Callable[[], float] = time.monotonic):
+    def __init__(self, budget: int, *, epoch: int | None = None, reclaim_after_s: float = 30.0,
+                 clock: Callable[[], float] = time.monotonic):
         if budget < 1:
             raise ValueError(f"credits budget must be >= 1, got {budget}")
         self.budget, self.reclaim_after_s, self.clock = budget, reclaim_after_s, clock
+        self.epoch = secrets.randbits(62) if epoch is None else epoch
         self._granted: dict[str, int] = {}
         self._arrived: dict[str, int] = {}
+        self._seq: dict[str, int] = {}
         self._heard: dict[str, float] = {}
 
     def arrived(self, worker: str, seq: int) -> None:
         """A rollout of `worker` reached the learner (trained or dropped: its credit is spent either way)."""
-        if seq + 1 < self._arrived.get(worker, 0):  # its seq went back: a new process under the same id
-            self._arrived[worker] = self._granted[worker] = seq + 1
-        else:  # a jump forgives rollouts lost on the way; one sent before any credit counts as granted
-            self._arrived[worker] = seq + 1
-            self._granted[worker] = max(self._granted.get(worker, 0), seq + 1)
-        self._heard[worker] = self.clock()
+        last = self._seq.get(worker)
+        if last is not None and seq <= last:  # a new process under the same id
+            self._granted[worker] = self._arrived[worker] = 0
+        step = 1 if last is None or seq <= last else seq - last  # a gap: rollouts lost on the way
+        self._arrived[worker] = self._arrived.get(worker, 0) + step
+        # More than granted: sent for an earlier learner, or before its first credit.
+        self._granted[worker] = max(self._granted.get(worker, 0), self._arrived[worker])
+        self._seq[worker], self._heard[worker] = seq, self.clock()
 
     def outstanding(self, worker: str) -> int:
         return self._granted.get(worker, 0) - self._arrived.get(worker, 0)
@@ -136,14 +142,14 @@ class Credits:
         """Hand out the free credits among the live workers -> {worker: rollouts it may have sent in all}."""
         now = self.clock()
         for worker in set(self._granted) - live:
-            del self._granted[worker], self._arrived[worker], self._heard[worker]
+            for counts in (self._granted, self._arrived, self._seq, self._heard):
+                counts.pop(worker, None)
         for worker in live - set(self._granted):
             self._granted[worker], self._arrived[worker], self._heard[worker] = 0, 0, now
         for worker in live:
             if self.outstanding(worker) and now - self._heard[worker] > self.reclaim_after_s:
                 self._arrived[worker], self._heard[worker] = self._granted[worker], now
-        free = self.budget - sum(self.outstanding(w) for w in live)
-        for _ in range(max(free, 0)):
+        for _ in range(max(self.budget - sum(self.outstanding(w) for w in live), 0)):
             worker = min(live, key=lambda w: (self.outstanding(w), self._granted[w], w), default=None)
             if worker is None:
                 break

@@ -202,9 +202,31 @@ def test_a_worker_sends_only_while_it_has_credits():
     assert following.may_send("w0")
 
 
+def test_a_worker_counts_its_rollouts_again_for_a_restarted_learner():
+    following = Following()
+    following.adopt(m.make_weights(3, 0, {}, False, credits={"w0": 1}, credit_epoch=7))
+    following.sent_one()
+    assert not following.may_send("w0")
+    following.adopt(m.make_weights(4, 0, {}, False, credits={"w0": 1}, credit_epoch=7))
+    assert not following.may_send("w0")  # the same learner: still spent
+    following.adopt(m.make_weights(0, 0, {}, False, credits={"w0": 1}, credit_epoch=8))
+    assert following.may_send("w0") and following.sent == 1  # a new learner counts from here; seq goes on
+
+
+def test_a_restarted_learner_counts_a_worker_from_its_first_rollout():
+    credits = Credits(2, epoch=8, clock=FakeClock())
+    assert credits.grant({"w0"}) == {"w0": 2}
+    credits.arrived("w0", 300)  # made for the learner before this one: its seq is far along
+    assert credits.outstanding("w0") == 1 and credits.grant({"w0"}) == {"w0": 3}
+    credits.arrived("w0", 301)
+    credits.arrived("w0", 302)
+    assert credits.outstanding("w0") == 0
+
+
 def test_credits_travel_in_the_weights_message_and_are_checked():
-    w = m.make_weights(1, 10, {"a": np.zeros(2, np.float32)}, False, credits={"w0": 3})
-    assert m.decode(m.encode(w), m.Weights).credits == {"w0": 3}
+    w = m.make_weights(1, 10, {"a": np.zeros(2, np.float32)}, False, credits={"w0": 3}, credit_epoch=2**61)
+    back = m.decode(m.encode(w), m.Weights)
+    assert back.credits == {"w0": 3} and back.credit_epoch == 2**61
     assert m.decode(m.encode(m.make_weights(1, 10, {"a": np.zeros(2, np.float32)}, True)), m.Weights).credits is None
     bad = dataclasses.replace(w, credits={"w0": -1})
     with pytest.raises(m.MessageError, match="credits"):
