@@ -250,6 +250,41 @@ class _SetAside:
         return sorted(self.folder.glob("*.msgpack"))
 
 
+class _Intake:
+    """What reaches the evaluator: weights at or past each mark, kept in the backlog (and on disk) until
+    evaluated (services.marks)."""
+
+    def __init__(self, cfg: EvalConfig, run_dir: Path, done: int | None, faults):
+        mark = 0 if done is None else next_mark(done, cfg.eval_every, cfg.max_frames)
+        self.backlog = Backlog(mark, cfg.eval_every, cfg.max_frames)
+        self.gate = MarkGate(mark, cfg.eval_every, cfg.max_frames)
+        # One payload per mark at most: the queue only grows if the main loop is starved for many marks.
+        self.inbox = Inbox(64, cfg.max_message_bytes, accept=self.gate)
+        self.aside, self.rejections, self.check = _SetAside(run_dir, faults), Rejections(log), _check_shapes(cfg.model)
+
+    def take(self, key: str, payload: bytes, saved: bool = False) -> None:
+        """Keep weights that reach the next mark (on disk too, until evaluated)."""
+        if not self.backlog.reaches(frames_of(payload)):
+            return
+        w = decode_or_count(payload, key, messages.Weights, self.rejections, self.check)
+        if w is None:
+            self.gate.reset(self.backlog.mark)
+        elif self.backlog.reaches(w.frames):
+            if not saved:
+                self.aside.save(w.frames, payload)
+            self.backlog.keep(w, payload)
+
+    def take_back(self, resume: bool) -> None:
+        """The weights set aside by the last run, with --resume; else, or if not needed any more, removed."""
+        for path in self.aside.saved():
+            kept = len(self.backlog)
+            if resume:
+                self.take(str(path), path.read_bytes(), saved=True)
+            if len(self.backlog) == kept:
+                path.unlink()  # not resuming, not valid, or not past the last row: done with
+        self.gate.reset(self.backlog.mark)
+
+
 def run(cfg: EvalConfig, stop: threading.Event) -> int:
     """Evaluate at every mark until stopped (or past max_frames); returns the evaluations made."""
     from common.runtime.checkpoint import DiskFaults
@@ -258,57 +293,30 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
     run_dir = Path(cfg.run_dir)
     # Rows at or below the last kept frames are never written again: evaluation resumes at the next mark.
     done = last_evaluated(run_dir) if cfg.resume else None
-    backlog = Backlog(0 if done is None else next_mark(done, cfg.eval_every, cfg.max_frames), cfg.eval_every, cfg.max_frames)
     faults = DiskFaults(log)
-    runlog = RunLog(run_dir, run_folder.EVAL, cfg.columns(), faults, tensorboard=cfg.tensorboard, tb_every=0.0)
-    rejections = Rejections(log)
-    gate = MarkGate(backlog.mark, cfg.eval_every, cfg.max_frames)
-    # One payload per mark at most: the queue only grows if the main loop is starved for many marks.
-    inbox = Inbox(64, cfg.max_message_bytes, accept=gate)
-    check = _check_shapes(cfg.model)
-    aside = _SetAside(run_dir, faults)
-
-    def take(key: str, payload: bytes, saved: bool = False) -> None:
-        """Keep weights that reach the next mark (on disk too, until evaluated)."""
-        if not backlog.reaches(frames_of(payload)):
-            return
-        w = decode_or_count(payload, key, messages.Weights, rejections, check)
-        if w is None:
-            gate.reset(backlog.mark)
-        elif backlog.reaches(w.frames):
-            if not saved:
-                aside.save(w.frames, payload)
-            backlog.keep(w, payload)
-
-    for path in aside.saved():
-        kept = len(backlog)
-        if cfg.resume:
-            take(str(path), path.read_bytes(), saved=True)
-        if len(backlog) == kept:
-            path.unlink()  # not resuming, not valid, or not past the last row: done with
+    intake = _Intake(cfg, run_dir, done, faults)
+    intake.take_back(cfg.resume)
     if cfg.max_frames and done is not None and done >= cfg.max_frames:
         log.info("the budget's point (%d frames) is evaluated already: nothing left to evaluate", done)
-        runlog.close()
         return 0
-    gate.reset(backlog.mark)
-
+    backlog, runlog = intake.backlog, RunLog(run_dir, run_folder.EVAL, cfg.columns(), faults, tensorboard=cfg.tensorboard, tb_every=0.0)
     child = _EvalProcess(cfg, lowered=True)
     evaluations, t0, cpu_total = 0, 0.0, 0.0
     with open_session(cfg.zenoh) as session:
         pub = session.declare_publisher(topics.metrics(cfg.run, "eval"))
-        session.declare_subscriber(topics.weights(cfg.run), inbox)
+        session.declare_subscriber(topics.weights(cfg.run), intake.inbox)
         token = session.liveliness().declare_token(topics.alive(cfg.run, "evaluator", "evaluator"))
         # The learner's queryable answers at once with its current weights (the initial ones at frame 0).
         for reply in session.get(topics.weights(cfg.run), timeout=2.0):
             if reply.ok is not None:
-                inbox(reply.ok)
+                intake.inbox(reply.ok)
         log.info("evaluator up: %s on %s, %d episodes each, every %d frames from %d",
                  "/".join(cfg.policies), ", ".join(cfg.subtasks), cfg.episodes, cfg.eval_every, backlog.mark)
         try:
             while not stop.is_set() and not backlog.over:
-                item = inbox.get(timeout=0.05)
+                item = intake.inbox.get(timeout=0.05)
                 if item is not None and not backlog.final:
-                    take(*item)
+                    intake.take(*item)
                     if backlog.final and child.priority != "unchanged" and len(backlog) > 1:
                         # Training is over: nothing left to protect, so the backlog runs at this process's priority.
                         log.info("training is over: %d evaluations left, no longer under %s", len(backlog), child.priority)
@@ -322,24 +330,28 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
                 result = child.result() if backlog.busy is not None else None
                 if result is not None:
                     w, (values, cpu_s) = backlog.finish(), result
-                    row = {"frames": w.frames, "version": w.version, "time": time.time(), **values}
-                    runlog.write(w.frames, row)
-                    pub.put(messages.encode(messages.Metrics(source="eval", version=w.version, frames=w.frames,
-                                                             time=row["time"], values=values)))
-                    evaluations += 1
-                    cpu_total += cpu_s
+                    _record(runlog, pub, w, values)
+                    evaluations, cpu_total = evaluations + 1, cpu_total + cpu_s
                     log.info("frames %d (version %d): %s in %.1f s (%.1f CPU-s); %d waiting", w.frames, w.version,
                              "  ".join(f"{k.split('/', 2)[2]} {v:.3f}" for k, v in values.items() if "length" not in k),
                              time.monotonic() - t0, cpu_s, len(backlog))
-                    aside.forget(w.frames)
+                    intake.aside.forget(w.frames)
                 child.check_alive()
         finally:
             child.close()
             runlog.close()
             token.undeclare()
             log.info("evaluator stopped after %d evaluations, %.1f CPU-s of episodes (%d rejected)", evaluations, cpu_total,
-                     rejections.total)
+                     intake.rejections.total)
     return evaluations
+
+
+def _record(runlog, pub, w: messages.Weights, values: dict[str, float]) -> None:
+    """An evaluation's row in eval.jsonl and eval.csv, and its metrics message on metrics/eval."""
+    row = {"frames": w.frames, "version": w.version, "time": time.time(), **values}
+    runlog.write(w.frames, row)
+    pub.put(messages.encode(messages.Metrics(source="eval", version=w.version, frames=w.frames, time=row["time"],
+                                             values=values)))
 
 
 def _check_shapes(model_cfg: ModelConfig):
