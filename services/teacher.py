@@ -181,9 +181,50 @@ class Outbox:
             self.saved_at = self.clock()
 
 
-def run(cfg: TeacherConfig, stop: threading.Event) -> Teacher:
-    import queue
+class _Intake:
+    """What reaches the teacher, from zenoh's callbacks: episodes (queued, checked when taken), workers
+    that join (liveliness) and the learner's frames (for pacing)."""
 
+    def __init__(self, cfg: TeacherConfig, teacher: Teacher):
+        import queue
+
+        self.teacher, self.rejections = teacher, Rejections(log)
+        self.episodes = Inbox(100_000, cfg.max_message_bytes)
+        self.joins: queue.Queue[str] = queue.Queue()
+
+    def on_alive(self, sample) -> None:
+        import zenoh
+
+        if sample.kind == zenoh.SampleKind.PUT:
+            try:
+                self.joins.put(topics.check_name(topics.alive_parts(str(sample.key_expr))[1], "worker"))
+            except ValueError as exc:
+                self.rejections.add("liveliness", str(sample.key_expr), exc)
+
+    def on_metrics(self, sample) -> None:
+        m = decode_or_count(sample.payload.to_bytes(), str(sample.key_expr), messages.Metrics, self.rejections)
+        if m is not None and m.source == "learner":
+            self.teacher.frames = max(self.teacher.frames, m.frames)  # frames never go backwards for pacing
+
+    def on_episode(self, key: str, payload: bytes) -> tuple[messages.Assignment, messages.Decision] | None:
+        e = decode_or_count(payload, key, messages.Episode, self.rejections, partial(check_episode, key))
+        try:
+            return None if e is None else self.teacher.on_episode(e)
+        except ValueError as exc:
+            self.rejections.add("episode", key, exc)
+            return None
+
+    def feed(self, outbox: Outbox) -> None:
+        """Workers that joined, then the episodes that arrived (waiting up to 50 ms for one), into the outbox."""
+        while not self.joins.empty():
+            outbox.add(self.teacher.on_worker(self.joins.get()))
+        first = self.episodes.get(timeout=0.05)
+        for key, payload in [first, *self.episodes.drain()] if first is not None else []:
+            outbox.dirty = True  # a rejected episode changes nothing, but saving again is harmless
+            outbox.add(self.on_episode(key, payload))
+
+
+def run(cfg: TeacherConfig, stop: threading.Event) -> Teacher:
     import zenoh
 
     from common.runtime.checkpoint import DiskFaults
@@ -198,30 +239,7 @@ def run(cfg: TeacherConfig, stop: threading.Event) -> Teacher:
     if saved is not None:
         teacher.load_state_dict(saved)
         log.info("resumed teacher state at step %d (%d decisions)", teacher.curriculum.step, teacher.decisions)
-    rejections = Rejections(log)
-    episodes = Inbox(100_000, cfg.max_message_bytes)
-    joins: queue.Queue[str] = queue.Queue()
-
-    def on_alive(sample) -> None:
-        if sample.kind == zenoh.SampleKind.PUT:
-            try:
-                joins.put(topics.check_name(topics.alive_parts(str(sample.key_expr))[1], "worker"))
-            except ValueError as exc:
-                rejections.add("liveliness", str(sample.key_expr), exc)
-
-    def on_metrics(sample) -> None:
-        m = decode_or_count(sample.payload.to_bytes(), str(sample.key_expr), messages.Metrics, rejections)
-        if m is not None and m.source == "learner":
-            teacher.frames = max(teacher.frames, m.frames)  # frames never go backwards for pacing
-
-    def on_episode(key: str, payload: bytes):
-        e = decode_or_count(payload, key, messages.Episode, rejections, partial(check_episode, key))
-        try:
-            return None if e is None else teacher.on_episode(e)
-        except ValueError as exc:
-            rejections.add("episode", key, exc)
-            return None
-
+    intake = _Intake(cfg, teacher)
     with open_session(cfg.zenoh) as session:
         decision_pub = reliable_publisher(session, topics.decisions(cfg.run))
         metrics_pub = session.declare_publisher(topics.metrics(cfg.run, "teacher"))
@@ -234,9 +252,9 @@ def run(cfg: TeacherConfig, stop: threading.Event) -> Teacher:
             decision_pub.put(messages.encode(decision))
 
         outbox = Outbox(journal, teacher, publish, cfg.save_every_s)
-        session.declare_subscriber(topics.episodes(cfg.run), episodes)
-        session.declare_subscriber(topics.metrics(cfg.run, "learner"), on_metrics)
-        session.liveliness().declare_subscriber(topics.alive(cfg.run, "worker"), on_alive, history=True)
+        session.declare_subscriber(topics.episodes(cfg.run), intake.episodes)
+        session.declare_subscriber(topics.metrics(cfg.run, "learner"), intake.on_metrics)
+        session.liveliness().declare_subscriber(topics.alive(cfg.run, "worker"), intake.on_alive, history=True)
         token = session.liveliness().declare_token(topics.alive(cfg.run, "teacher", "teacher"))
         log.info("teacher up: curriculum %s", teacher.curriculum.name)
         reported = time.monotonic()
@@ -245,19 +263,14 @@ def run(cfg: TeacherConfig, stop: threading.Event) -> Teacher:
                 if outbox.blocked:
                     stop.wait(0.05)
                 else:
-                    while not joins.empty():
-                        outbox.add(teacher.on_worker(joins.get()))
-                    first = episodes.get(timeout=0.05)
-                    for key, payload in [first, *episodes.drain()] if first is not None else []:
-                        outbox.dirty = True  # a rejected episode changes nothing, but saving again is harmless
-                        outbox.add(on_episode(key, payload))
+                    intake.feed(outbox)
                 outbox.tick()
                 if time.monotonic() - reported >= 2.0:
                     reported = time.monotonic()
                     metrics_pub.put(messages.encode(messages.Metrics(
                         source="teacher", version=teacher.curriculum.step, frames=teacher.frames, time=time.time(),
-                        values={"curriculum/decisions": teacher.decisions, "counts/rejected": rejections.total,
-                                "counts/dropped_inbox": episodes.dropped + episodes.oversized,
+                        values={"curriculum/decisions": teacher.decisions, "counts/rejected": intake.rejections.total,
+                                "counts/dropped_inbox": intake.episodes.dropped + intake.episodes.oversized,
                                 "counts/save_errors": faults.count})))
         finally:
             outbox.commit()
