@@ -4,6 +4,7 @@ Every system trains the same model (`common.rl.model.ACModel`, default `ModelCon
 subtask for the same frames, ours with the defaults of `common.rl.a2c.A2CConfig`:
 - `up sync|pipelined|async xN`: the distributed system, exactly `tscl up --no-progress` (embedded router,
   learner, N workers of `envs` environments, or M with `up-sync-2xM`) on a free loopback port;
+  `up-unbounded-N` is async without backpressure (`[learner] credits = -1`), as before credits;
 - `local`: the single-process reference `lab.local.train_local` (`envs` environments);
 - `torch-ac`: torch_ac.A2CAlgo on its ParallelEnv of `torch_ac_procs` processes, our model
   behind a small adapter, with rl-starter-files' A2C hyper-parameters (`RL_STARTER_A2C`).
@@ -15,7 +16,10 @@ by system so that every system sees the same machine load; figures are medians o
 - peak RSS: VmHWM of every process in the tree, read from /proc every 0.2 s (a process's last
   0.2 s may be missed); forked processes (torch-ac's envs) share pages, so their sum overstates;
 - success: the success rate of the last 200 episodes (torch-ac: of the last rollouts that
-  hold 200 episodes).
+  hold 200 episodes);
+- made / trained: frames the workers made (their logs' last count) over frames the learner
+  trained on; what is above 1 was dropped (stale, full inbox) or still out at the end. 1 for
+  the single-process systems, which train every frame they make.
 Every process sets its torch threads: `threads` in ours, and in torch-ac's main process before
 it forks its env processes, which inherit it.
 """
@@ -38,6 +42,8 @@ from common.runtime import run_folder
 from common.wire.transport import free_endpoint
 
 SYSTEMS = ("up-sync-1", "up-sync-2", "up-async-1", "up-async-2", "up-sync-2x32", "up-async-2x32", "local", "torch-ac")
+MODES = ("sync", "pipelined", "async", "unbounded")
+"""unbounded: async with the workers never held back (no credits)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -49,7 +55,7 @@ class BenchTrainConfig:
     repeats: int = 3
     """Repeats of each system, interleaved; figures are medians."""
     systems: tuple[str, ...] = SYSTEMS
-    """Systems measured: up-<sync|pipelined|async>-<workers>[x<envs per worker>], local, torch-ac."""
+    """Systems measured: up-<sync|pipelined|async|unbounded>-<workers>[x<envs per worker>], local, torch-ac."""
     envs: int = 16
     """Environments per worker (up, unless the system names them) and in the local reference."""
     torch_ac_procs: int = 16
@@ -70,7 +76,7 @@ class BenchTrainConfig:
                 raise ValueError(f"bench.{name} must be >= {lo}, got {getattr(self, name)}")
         for s in self.systems:
             if s not in ("local", "torch-ac") and _up_system(s, self.envs) is None:
-                raise ValueError(f"bench system {s!r} is not local, torch-ac or up-<sync|pipelined|async>-<workers>[x<envs>]")
+                raise ValueError(f"bench system {s!r} is not local, torch-ac or up-<{'|'.join(MODES)}>-<workers>[x<envs>]")
 
 
 def default_systems() -> tuple[str, ...]:
@@ -83,7 +89,7 @@ def default_systems() -> tuple[str, ...]:
 def _up_system(name: str, envs: int) -> tuple[str, int, int] | None:
     """'up-async-2' -> ('async', 2, envs), 'up-sync-2x32' -> ('sync', 2, 32); None if not of that form."""
     parts = name.split("-")
-    if len(parts) != 3 or parts[0] != "up" or parts[1] not in ("sync", "pipelined", "async"):
+    if len(parts) != 3 or parts[0] != "up" or parts[1] not in MODES:
         return None
     workers, _, per_worker = parts[2].partition("x")
     if not workers.isdigit() or not 1 <= int(workers) <= 256 or (per_worker and not (per_worker.isdigit() and int(per_worker) >= 1)):
@@ -101,6 +107,7 @@ class Result:
     success: list[float] = field(default_factory=list)
     peak_rss_mib: list[dict[str, list[float]]] = field(default_factory=list)
     """Per repeat: role -> peak RSS (MiB) of each process in that role."""
+    made_per_trained: list[float] = field(default_factory=list)
 
     @property
     def median_fps(self) -> float:
@@ -196,14 +203,17 @@ def _run_tree(cmd: list[str], what: str, timeout: float):
     return proc, out, time.monotonic() - start, peaks
 
 
-def _measure_up(cfg: BenchTrainConfig, mode: str, workers: int, envs: int) -> tuple[float, float, float, dict]:
-    """(frames/s, wall s, success, peaks) of one `tscl up` run."""
+def _measure_up(cfg: BenchTrainConfig, mode: str, workers: int, envs: int) -> tuple[float, float, float, dict, float]:
+    """(frames/s, wall s, success, peaks, made / trained) of one `tscl up` run."""
     import csv
+    import re
 
     with tempfile.TemporaryDirectory(prefix="tscl-bench-train-") as run_dir:
-        cmd = [sys.executable, "-c", "import cli; cli.app()", "up", "--no-progress", "--run", "bench",
+        config = Path(run_dir) / "bench.toml"
+        config.write_text("[learner]\ncredits = -1\n" if mode == "unbounded" else "")
+        cmd = [sys.executable, "-c", "import cli; cli.app()", "up", "--no-progress", "--run", "bench", "--config", str(config),
                "--run-dir", run_dir, "--listen", free_endpoint(), "--workers", str(workers),
-               "--envs-per-worker", str(envs), "--frames", str(cfg.frames), "--mode", mode,
+               "--envs-per-worker", str(envs), "--frames", str(cfg.frames), "--mode", "async" if mode == "unbounded" else mode,
                "--subtask", cfg.subtask, "--seed", str(cfg.seed)]
         proc, out, wall, peaks = _run_tree(cmd, f"tscl up ({mode}, {workers} workers)", cfg.timeout_s)
         with open(Path(run_dir) / run_folder.csv(run_folder.LEARNER_METRICS), newline="") as f:
@@ -211,6 +221,8 @@ def _measure_up(cfg: BenchTrainConfig, mode: str, workers: int, envs: int) -> tu
         first, last = rows[0], rows[-1]
         fps = (int(last["frames"]) - int(first["frames"])) / max(float(last["time"]) - float(first["time"]), 1e-9)
         success = json.loads((Path(run_dir) / run_folder.SUMMARY).read_text())["success"]
+        made = sum(int(m) for i in range(workers) for m in re.findall(
+            r"stopped after (\d+) frames", (Path(run_dir) / run_folder.LOGS / f"w{i}.log").read_text())[-1:])
 
     spawned = [pid for pid, (ppid, _, _, c) in sorted(peaks.seen.items(), key=lambda kv: (kv[1][1], kv[0]))
                if ppid == proc.pid and "spawn_main" in c]  # learner first, then the workers
@@ -222,7 +234,7 @@ def _measure_up(cfg: BenchTrainConfig, mode: str, workers: int, envs: int) -> tu
             return "learner" if pid == spawned[0] else "worker"
         return "other"  # multiprocessing's resource tracker
 
-    return fps, wall, success, peaks.by_role(role)
+    return fps, wall, success, peaks.by_role(role), made / int(last["frames"])
 
 
 def _measure_child(cfg: BenchTrainConfig, system: str) -> tuple[float, float, float, dict]:
@@ -329,8 +341,9 @@ def run(cfg: BenchTrainConfig, on_result=None) -> list[Result]:
     for repeat in range(cfg.repeats):
         for s in cfg.systems:
             up = _up_system(s, cfg.envs)
-            fps, wall, success, peaks = _measure_up(cfg, *up) if up else _measure_child(cfg, s)
+            fps, wall, success, peaks, waste = _measure_up(cfg, *up) if up else (*_measure_child(cfg, s), 1.0)
             r = results[s]
+            r.made_per_trained.append(waste)
             r.fps.append(fps)
             r.wall_s.append(wall)
             r.success.append(success)
@@ -342,7 +355,7 @@ def run(cfg: BenchTrainConfig, on_result=None) -> list[Result]:
 
 def json_rows(results: list) -> list[dict]:
     return [{"system": r.system, "fps": r.fps, "median_fps": r.median_fps, "wall_s": r.wall_s, "success": r.success,
-             "peak_rss_mib": r.peak_rss_mib} for r in results]
+             "peak_rss_mib": r.peak_rss_mib, "made_per_trained": r.made_per_trained} for r in results]
 
 
 def tables(results: list, cfg: BenchTrainConfig, load: str) -> list:
@@ -352,14 +365,16 @@ def tables(results: list, cfg: BenchTrainConfig, load: str) -> list:
     reference = next((r.median_fps for r in results if r.system == "torch-ac"), None)
     speed = report.table(f"training on {cfg.subtask}, {cfg.frames:,} frames, median of {cfg.repeats} repeat(s), "
                          f"{cfg.threads} torch thread(s) per process; {load}",
-                         ("system", "frames/s", "min..max", "vs torch-ac", "success", "wall s", "peak RSS sum (MiB)"))
+                         ("system", "frames/s", "min..max", "vs torch-ac", "success", "made / trained", "wall s",
+                          "peak RSS sum (MiB)"))
     memory = report.table("peak RSS per process (MiB, VmHWM; median over repeats)",
                           ("system", "process", "count", "peak RSS (MiB)"), left=("system", "process"))
     for r in results:
         peaks = r.median_peaks()
         speed.add_row(r.system, f"{r.median_fps:,.0f}", f"{min(r.fps):,.0f}..{max(r.fps):,.0f}",
                       f"{r.median_fps / reference:.2f}" if reference else "-", f"{statistics.median(r.success):.0%}",
-                      f"{statistics.median(r.wall_s):.0f}", f"{sum(map(sum, peaks.values())):,.0f}")
+                      f"{statistics.median(r.made_per_trained):.2f}", f"{statistics.median(r.wall_s):.0f}",
+                      f"{sum(map(sum, peaks.values())):,.0f}")
         for role, ms in peaks.items():
             memory.add_row(r.system, role, str(len(ms)), " / ".join(f"{m:.0f}" for m in ms) if len(ms) <= 4
                            else f"{min(ms):.0f}..{max(ms):.0f}")

@@ -21,7 +21,7 @@ HAS_TORCH_AC = importlib.util.find_spec("torch_ac") is not None
 @pytest.mark.integration
 @pytest.mark.timeout(300)
 def test_bench_train_prints_the_table():
-    systems = ["up-sync-1", "local"] + (["torch-ac"] if HAS_TORCH_AC else [])
+    systems = ["up-sync-1", "up-unbounded-2", "local"] + (["torch-ac"] if HAS_TORCH_AC else [])
     args = ["bench", "train", "--frames", "400", "--repeats", "1"]
     for s in systems:
         args += ["--system", s]
@@ -31,6 +31,7 @@ def test_bench_train_prints_the_table():
         assert s in result.output
     assert "frames/s" in result.output and "peak RSS" in result.output and "load average" in result.output
     assert "learner" in result.output and "worker" in result.output  # per-process peaks of tscl up
+    assert "made" in result.output  # the made / trained column (its header may wrap)
     if HAS_TORCH_AC:
         assert "1.00" in result.output  # torch-ac's own ratio
 
@@ -38,7 +39,7 @@ def test_bench_train_prints_the_table():
 def test_bench_train_rejects_an_unknown_system():
     result = CliRunner().invoke(app, ["bench", "train", "--system", "up-fast-2"])
     assert result.exit_code == 2
-    assert "up-<sync|pipelined|async>-<workers>" in result.output and "Traceback" not in result.output
+    assert "up-<sync|pipelined|async|unbounded>-<workers>" in result.output and "Traceback" not in result.output
 
 
 def _reference(model: ACModel, images, directions, tokens) -> torch.Tensor:
