@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from common.runtime.config import assemble, known_tables, load_toml, overrides
+from common.runtime.config import ConfigError, assemble, known_tables, load_toml, overrides
 from services.evaluator import EvalConfig
 from services.learner import LearnerConfig
 from services.teacher import TeacherConfig
@@ -29,7 +29,14 @@ def configs(path: str | Path | None, names: tuple[str, ...], **cli: dict[str, An
     """The configs of the services `names`, from the file at `path` with the CLI's options on top
     ({table: {option: value or None}}; None is an option not given)."""
     given = {table: overrides(**values) for table, values in cli.items()}
-    return assemble({n: SERVICES[n] for n in names}, load_toml(path), given, TABLES, f"config file {str(path)!r}")
+    data = load_toml(path)
+    built = assemble({n: SERVICES[n] for n in names}, data, given, TABLES, f"config file {str(path)!r}")
+    if "learner" in built:
+        unused = {"a2c": "ppo", "ppo": "a2c"}[built["learner"].algo]
+        if unused in data:
+            raise ConfigError(f"[{unused}] sets {unused.upper()}'s settings, and [learner] algo is "
+                             f"{built['learner'].algo!r}: they would go unused (set algo = {unused!r}, or leave [{unused}] out)")
+    return built
 
 
 def tables_in(path: str | Path | None) -> set[str]:

@@ -302,8 +302,15 @@ def test_the_config_file_selects_ppo_and_its_table(tmp_path):
     path.write_text('[learner]\nalgo = "dqn"\n')
     with pytest.raises(ConfigError, match="learner.algo must be one of a2c, ppo; got 'dqn'"):
         settings.configs(path, ("learner",))
-    path.write_text('[ppo]\nrecurrence = 3\n')
+    path.write_text('[learner]\nalgo = "ppo"\n\n[ppo]\nrecurrence = 3\n')
     with pytest.raises(ConfigError, match=r"PPOConfig.recurrence must be a divisor of frames_per_env \(128\)"):
+        settings.configs(path, ("learner",))
+    # The other algorithm's table would go unused: refused, naming both.
+    path.write_text('[ppo]\nepochs = 2\n')
+    with pytest.raises(ConfigError, match=r"\[ppo\] sets PPO's settings, and \[learner\] algo is 'a2c'"):
+        settings.configs(path, ("learner",))
+    path.write_text('[learner]\nalgo = "ppo"\n\n[a2c]\nlr = 0.01\n')
+    with pytest.raises(ConfigError, match=r"\[a2c\] sets A2C's settings, and \[learner\] algo is 'ppo'"):
         settings.configs(path, ("learner",))
 
 
