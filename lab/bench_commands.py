@@ -126,7 +126,7 @@ def bench_train(
 @bench_app.command("learn")
 def bench_learn(
     task: Annotated[Optional[list[str]], typer.Option("--task", help="SUBTASK:THRESHOLDS, success on held-out seeds (repeatable; default M1S1:0.5,0.8 and M2S1:0.5).")] = None,
-    system: Annotated[Optional[list[str]], typer.Option("--system", help="up or torch-ac (repeatable; default both).")] = None,
+    system: Annotated[Optional[list[str]], typer.Option("--system", help="up, torch-ac, up-ppo or torch-ac-ppo (repeatable; default up and torch-ac).")] = None,
     seeds: Annotated[int, typer.Option(help="Seeds per system and task; medians are shown.")] = 2,
     eval_every: Annotated[int, typer.Option(help="Frames between evaluated snapshots.")] = 50_000,
     episodes: Annotated[int, typer.Option(help="Held-out episodes per evaluation (sampled policy).")] = 200,

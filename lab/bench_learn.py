@@ -4,7 +4,8 @@ A task is a subtask and success thresholds ("M1S1:0.5,0.8"). Each system trains 
 until held-out success passes every threshold or `max_frames` is reached:
 - `up`: `tscl up --no-progress` (embedded router, learner, workers; `--config` may change any
   setting) with the learner keeping a snapshot of the model every `eval_every` frames;
-- `torch-ac`: torch_ac.A2CAlgo with rl-starter-files' A2C (`lab.bench_train.train_torch_ac`,
+- `torch-ac`: torch_ac.A2CAlgo with rl-starter-files' A2C (`torch-ac-ppo`: PPOAlgo and its PPO; `up-ppo`
+  is ours with `[learner] algo = "ppo"`) (`lab.bench_train.train_torch_ac`,
   `torch_ac_procs` processes, the same model and environment), keeping the same snapshots.
 
 A second process, under SCHED_IDLE so that training keeps the CPU, evaluates every snapshot as
@@ -33,7 +34,8 @@ from common.runtime import run_folder
 from common.runtime.runlog import whole_lines
 from common.wire.transport import free_endpoint
 
-SYSTEMS = ("up", "torch-ac")
+SYSTEMS = ("up", "torch-ac", "up-ppo", "torch-ac-ppo")
+"""-ppo: PPO, ours with PPOConfig's defaults, torch-ac's with rl-starter-files' (the same values)."""
 DEFAULT_TASKS = ("M1S1:0.5,0.8", "M2S1:0.5")
 EVALS_NAME = "evals.jsonl"
 DONE_NAME = "training-done"
@@ -58,8 +60,8 @@ def parse_task(text: str) -> tuple[str, tuple[float, ...]]:
 class BenchLearnConfig:
     tasks: tuple[str, ...] = DEFAULT_TASKS
     """SUBTASK:THRESHOLDS, e.g. M1S1:0.5,0.8 (success rates on held-out seeds, sampled policy)."""
-    systems: tuple[str, ...] = SYSTEMS
-    """up and/or torch-ac."""
+    systems: tuple[str, ...] = SYSTEMS[:2]
+    """up, torch-ac, up-ppo, torch-ac-ppo."""
     seeds: int = 2
     """Seeds per system and task (0, 1, ...); figures are medians over them."""
     eval_every: int = 50_000
@@ -161,8 +163,8 @@ def _snapshot_evaluator() -> None:
 
 
 def _torch_ac_child() -> None:
-    """Entry of a torch-ac training process: argv = snapshot folder, subtask, seed, frames, every, procs."""
-    folder, subtask = Path(sys.argv[1]), sys.argv[2]
+    """Entry of a torch-ac training process: argv = snapshot folder, subtask, seed, frames, every, procs, algo."""
+    folder, subtask, algo = Path(sys.argv[1]), sys.argv[2], sys.argv[7]
     seed, frames, every, procs = (int(x) for x in sys.argv[3:7])
     import torch
 
@@ -180,15 +182,15 @@ def _torch_ac_child() -> None:
             last[0] = done
         return False
 
-    train_torch_ac(subtask=subtask, frames=frames, procs=procs, seed=seed, on_update=on_update)
+    train_torch_ac(subtask=subtask, frames=frames, procs=procs, seed=seed, algo=algo, on_update=on_update)
 
 
-def _up_config(cfg: BenchLearnConfig, folder: Path) -> Path:
-    """The user's config with the learner keeping snapshots every eval_every frames."""
+def _up_config(cfg: BenchLearnConfig, folder: Path, algo: str) -> Path:
+    """The user's config with the learner keeping snapshots every eval_every frames, training with `algo`."""
     from common.runtime.config import dump_toml, load_toml
 
     data = load_toml(cfg.config)
-    data["learner"] = {**data.get("learner", {}), "snapshot_every": cfg.eval_every}
+    data["learner"] = {**data.get("learner", {}), "snapshot_every": cfg.eval_every, "algo": algo}
     path = folder / "up.toml"
     path.write_text(dump_toml(data))
     return path
@@ -210,14 +212,15 @@ def measure(cfg: BenchLearnConfig, system: str, task: str, seed: int, log=None, 
         snaps = folder / run_folder.SNAPSHOTS
         snaps.mkdir()
         config = ""  # torch-ac's runs train the default model
-        if system == "up":
-            config = str(_up_config(cfg, folder))
+        algo = "ppo" if system.endswith("-ppo") else "a2c"
+        if system.startswith("up"):
+            config = str(_up_config(cfg, folder, algo))
             cmd = [sys.executable, "-m", "cli", "up", "--no-progress", "--run", "bench", "--run-dir", str(folder),
                    "--listen", free_endpoint(), "--frames", str(cfg.max_frames), "--subtask", subtask,
                    "--seed", str(seed), "--config", config]
         else:
             cmd = [sys.executable, "-c", "import lab.bench_learn as b; b._torch_ac_child()", str(snaps), subtask,
-                   str(seed), str(cfg.max_frames), str(cfg.eval_every), str(cfg.torch_ac_procs)]
+                   str(seed), str(cfg.max_frames), str(cfg.eval_every), str(cfg.torch_ac_procs), algo]
         out = open(folder / "train.log", "w")
         t0 = time.time()
         # Both stop if this process is killed (the evaluator watches its parent): a training left
@@ -335,11 +338,12 @@ def tables(rows: list[dict], cfg: BenchLearnConfig, load: str):
                      f"median of {cfg.seeds} seed(s); {load}",
                      ("subtask", "success", "system", "reached", "frames", "seconds", "torch-ac / this, frames",
                       "torch-ac / this, seconds", "frames/s", "CPU-s / 1K frames"), left=("subtask", "system"))
-    peer = {(r["subtask"], r["threshold"]): r for r in rows if r["system"] == "torch-ac"}
+    # Each of ours against torch-ac with the same algorithm: up against torch-ac, up-ppo against torch-ac-ppo.
+    peer = {(r["subtask"], r["threshold"], r["system"].endswith("-ppo")): r for r in rows if r["system"].startswith("torch-ac")}
 
     def ratio(r, key):
-        p = peer.get((r["subtask"], r["threshold"]))
-        return f"{p[key] / r[key]:.2f}" if p and p[key] and r[key] and r["system"] != "torch-ac" else "-"
+        p = peer.get((r["subtask"], r["threshold"], r["system"].endswith("-ppo")))
+        return f"{p[key] / r[key]:.2f}" if p and p[key] and r[key] and not r["system"].startswith("torch-ac") else "-"
 
     for r in rows:
         t.add_row(r["subtask"], f"{r['threshold']:.0%}", r["system"], f"{r['reached']}/{r['seeds']}",

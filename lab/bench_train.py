@@ -7,7 +7,10 @@ subtask for the same frames, ours with the defaults of `common.rl.a2c.A2CConfig`
   `up-unbounded-N` is async without backpressure (`[learner] credits = -1`), as before credits;
 - `local`: the single-process reference `lab.local.train_local` (`envs` environments);
 - `torch-ac`: torch_ac.A2CAlgo on its ParallelEnv of `torch_ac_procs` processes, our model
-  behind a small adapter, with rl-starter-files' A2C hyper-parameters (`RL_STARTER_A2C`).
+  behind a small adapter, with rl-starter-files' A2C hyper-parameters (`RL_STARTER_A2C`);
+- a `-ppo` suffix (`up-sync-2x8-ppo`, `local-ppo`, `torch-ac-ppo`) trains PPO instead: ours with
+  the defaults of `common.rl.ppo.PPOConfig`, torch-ac's PPOAlgo with rl-starter-files' PPO
+  (`RL_STARTER_PPO`, the same values).
 
 Each measurement is a fresh process tree started from here, and repeats are interleaved system
 by system so that every system sees the same machine load; figures are medians over repeats.
@@ -42,6 +45,8 @@ from common.runtime import run_folder
 from common.wire.transport import free_endpoint
 
 SYSTEMS = ("up-sync-1", "up-sync-2", "up-async-1", "up-async-2", "up-sync-2x32", "up-async-2x32", "local", "torch-ac")
+PEERS = ("local", "torch-ac", "local-ppo", "torch-ac-ppo")
+"""The single-process systems (each trains every frame it makes)."""
 MODES = ("sync", "pipelined", "async", "unbounded")
 """unbounded: async with the workers never held back (no credits)."""
 
@@ -55,7 +60,8 @@ class BenchTrainConfig:
     repeats: int = 3
     """Repeats of each system, interleaved; figures are medians."""
     systems: tuple[str, ...] = SYSTEMS
-    """Systems measured: up-<sync|pipelined|async|unbounded>-<workers>[x<envs per worker>], local, torch-ac."""
+    """Systems measured: up-<sync|pipelined|async|unbounded>-<workers>[x<envs per worker>][-ppo], local[-ppo],
+    torch-ac[-ppo]."""
     envs: int = 16
     """Environments per worker (up, unless the system names them) and in the local reference."""
     torch_ac_procs: int = 16
@@ -75,8 +81,9 @@ class BenchTrainConfig:
             if getattr(self, name) < lo:
                 raise ValueError(f"bench.{name} must be >= {lo}, got {getattr(self, name)}")
         for s in self.systems:
-            if s not in ("local", "torch-ac") and _up_system(s, self.envs) is None:
-                raise ValueError(f"bench system {s!r} is not local, torch-ac or up-<{'|'.join(MODES)}>-<workers>[x<envs>]")
+            if s not in PEERS and _up_system(s, self.envs) is None:
+                raise ValueError(f"bench system {s!r} is not local[-ppo], torch-ac[-ppo] or "
+                                 f"up-<{'|'.join(MODES)}>-<workers>[x<envs>][-ppo]")
 
 
 def default_systems() -> tuple[str, ...]:
@@ -86,15 +93,21 @@ def default_systems() -> tuple[str, ...]:
     return SYSTEMS if importlib.util.find_spec("torch_ac") else tuple(s for s in SYSTEMS if s != "torch-ac")
 
 
-def _up_system(name: str, envs: int) -> tuple[str, int, int] | None:
-    """'up-async-2' -> ('async', 2, envs), 'up-sync-2x32' -> ('sync', 2, 32); None if not of that form."""
+def _algo(name: str) -> tuple[str, str]:
+    """'up-sync-2-ppo' -> ('up-sync-2', 'ppo'), 'local' -> ('local', 'a2c')."""
+    return (name[:-len("-ppo")], "ppo") if name.endswith("-ppo") else (name, "a2c")
+
+
+def _up_system(name: str, envs: int) -> tuple[str, int, int, str] | None:
+    """'up-async-2' -> ('async', 2, envs, 'a2c'), 'up-sync-2x32-ppo' -> ('sync', 2, 32, 'ppo'); None if not of that form."""
+    name, algo = _algo(name)
     parts = name.split("-")
     if len(parts) != 3 or parts[0] != "up" or parts[1] not in MODES:
         return None
     workers, _, per_worker = parts[2].partition("x")
     if not workers.isdigit() or not 1 <= int(workers) <= 256 or (per_worker and not (per_worker.isdigit() and int(per_worker) >= 1)):
         return None
-    return parts[1], int(workers), int(per_worker) if per_worker else envs
+    return parts[1], int(workers), int(per_worker) if per_worker else envs, algo
 
 
 @dataclass
@@ -203,14 +216,14 @@ def _run_tree(cmd: list[str], what: str, timeout: float):
     return proc, out, time.monotonic() - start, peaks
 
 
-def _measure_up(cfg: BenchTrainConfig, mode: str, workers: int, envs: int) -> tuple[float, float, float, dict, float]:
+def _measure_up(cfg: BenchTrainConfig, mode: str, workers: int, envs: int, algo: str) -> tuple[float, float, float, dict, float]:
     """(frames/s, wall s, success, peaks, made / trained) of one `tscl up` run."""
     import csv
     import re
 
     with tempfile.TemporaryDirectory(prefix="tscl-bench-train-") as run_dir:
         config = Path(run_dir) / "bench.toml"
-        config.write_text("[learner]\ncredits = -1\n" if mode == "unbounded" else "")
+        config.write_text(f"[learner]\nalgo = {algo!r}\n" + ("credits = -1\n" if mode == "unbounded" else ""))
         cmd = [sys.executable, "-c", "import cli; cli.app()", "up", "--no-progress", "--run", "bench", "--config", str(config),
                "--run-dir", run_dir, "--listen", free_endpoint(), "--workers", str(workers),
                "--envs-per-worker", str(envs), "--frames", str(cfg.frames), "--mode", "async" if mode == "unbounded" else mode,
@@ -254,26 +267,27 @@ def _child() -> None:
 
     torch.set_num_threads(cfg.threads)
     torch.set_num_interop_threads(1)
+    system, algo = _algo(system)
     if system == "local":
         from lab.local import train_local
 
-        _, stats = train_local(subtask=cfg.subtask, frames=cfg.frames, envs=cfg.envs, seed=cfg.seed)
+        _, stats = train_local(subtask=cfg.subtask, frames=cfg.frames, envs=cfg.envs, seed=cfg.seed, algo=algo)
         print(json.dumps({"fps": stats["fps"], "success": stats["recent_success"]}))
     else:
-        print(json.dumps(_train_torch_ac(cfg)))
+        print(json.dumps(train_torch_ac(subtask=cfg.subtask, frames=cfg.frames, procs=cfg.torch_ac_procs, seed=cfg.seed,
+                                        algo=algo)))
 
 
 RL_STARTER_A2C = dict(lr=1e-3, gamma=0.99, gae_lambda=0.95, entropy_coef=0.01, value_coef=0.5, max_grad_norm=0.5,
                       optimizer="rmsprop", rmsprop_alpha=0.99, rmsprop_eps=1e-8, frames_per_env=5)
 """The peer's hyper-parameters, rl-starter-files' A2C, pinned here so that a change of our defaults leaves the peer alone."""
+RL_STARTER_PPO = dict(lr=1e-3, gamma=0.99, gae_lambda=0.95, entropy_coef=0.01, value_coef=0.5, max_grad_norm=0.5,
+                      adam_eps=1e-8, clip_eps=0.2, epochs=4, batch_size=256, frames_per_env=128)
+"""rl-starter-files' PPO (scripts/train.py defaults with --algo ppo), pinned the same way."""
 
 
-def _train_torch_ac(cfg: BenchTrainConfig) -> dict:
-    return train_torch_ac(subtask=cfg.subtask, frames=cfg.frames, procs=cfg.torch_ac_procs, seed=cfg.seed)
-
-
-def train_torch_ac(*, subtask: str, frames: int, procs: int = 16, seed: int = 0, on_update=None) -> dict:
-    """torch_ac.A2CAlgo with our model and rl-starter-files' A2C on `procs` forked env processes.
+def train_torch_ac(*, subtask: str, frames: int, procs: int = 16, seed: int = 0, algo: str = "a2c", on_update=None) -> dict:
+    """torch_ac.A2CAlgo (or PPOAlgo) with our model and rl-starter-files' A2C (PPO) on `procs` forked env processes.
 
     on_update(model, frames) is called after every update (our ACModel); it returns True to stop early.
     """
@@ -304,7 +318,7 @@ def train_torch_ac(*, subtask: str, frames: int, procs: int = 16, seed: int = 0,
             direction=torch.tensor([o["direction"] for o in obss], dtype=torch.uint8),
             tokens=torch.from_numpy(np.stack([tokenizer.encode(o["mission"]) for o in obss])))
 
-    a = RL_STARTER_A2C
+    a = RL_STARTER_PPO if algo == "ppo" else RL_STARTER_A2C
     torch.manual_seed(seed)
     model = Adapter(ACModel(ModelConfig()))
     envs = []
@@ -312,19 +326,22 @@ def train_torch_ac(*, subtask: str, frames: int, procs: int = 16, seed: int = 0,
         env = HouseholdEnv(subtask=subtask)
         env.reset(seed=seed * 2**16 + i)  # ParallelEnv resets without a seed: seed the streams here
         envs.append(env)
-    algo = torch_ac.A2CAlgo(envs, model, device="cpu", num_frames_per_proc=a["frames_per_env"], discount=a["gamma"],
-                            lr=a["lr"], gae_lambda=a["gae_lambda"], entropy_coef=a["entropy_coef"],
-                            value_loss_coef=a["value_coef"], max_grad_norm=a["max_grad_norm"], recurrence=1,
-                            rmsprop_alpha=a["rmsprop_alpha"], rmsprop_eps=a["rmsprop_eps"],
-                            preprocess_obss=preprocess_obss)
+    shared = dict(device="cpu", num_frames_per_proc=a["frames_per_env"], discount=a["gamma"], lr=a["lr"],
+                  gae_lambda=a["gae_lambda"], entropy_coef=a["entropy_coef"], value_loss_coef=a["value_coef"],
+                  max_grad_norm=a["max_grad_norm"], recurrence=1, preprocess_obss=preprocess_obss)
+    if algo == "ppo":
+        learner = torch_ac.PPOAlgo(envs, model, adam_eps=a["adam_eps"], clip_eps=a["clip_eps"], epochs=a["epochs"],
+                                   batch_size=a["batch_size"], **shared)
+    else:
+        learner = torch_ac.A2CAlgo(envs, model, rmsprop_alpha=a["rmsprop_alpha"], rmsprop_eps=a["rmsprop_eps"], **shared)
     recent = collections.deque()  # (successes, episodes) per rollout, covering the last 200 episodes
     done, start = 0, time.monotonic()
     while done < frames:
-        exps, logs = algo.collect_experiences()
-        algo.update_parameters(exps)
+        exps, logs = learner.collect_experiences()
+        learner.update_parameters(exps)
         done += logs["num_frames"]
         # masks[t] = 1 - done after step t-1; mask = 1 - done after the last step.
-        ended = int((1 - algo.masks[1:]).sum() + (1 - algo.mask).sum())
+        ended = int((1 - learner.masks[1:]).sum() + (1 - learner.mask).sum())
         recent.append((int((exps.reward > 0).sum()), ended))  # success is the only positive reward
         while sum(e for _, e in recent) - recent[0][1] >= 200:
             recent.popleft()
@@ -362,17 +379,19 @@ def tables(results: list, cfg: BenchTrainConfig, load: str) -> list:
     """Frames/s of each system against torch-ac's, and peak memory per process."""
     from lab import report
 
-    reference = next((r.median_fps for r in results if r.system == "torch-ac"), None)
+    # Each system against torch-ac with the same algorithm (the -ppo ones against torch-ac-ppo).
+    reference = {_algo(r.system)[1]: r.median_fps for r in results if _algo(r.system)[0] == "torch-ac"}
     speed = report.table(f"training on {cfg.subtask}, {cfg.frames:,} frames, median of {cfg.repeats} repeat(s), "
                          f"{cfg.threads} torch thread(s) per process; {load}",
-                         ("system", "frames/s", "min..max", "vs torch-ac", "success", "made / trained", "wall s",
+                         ("system", "frames/s", "min..max", "vs torch-ac (same algo)", "success", "made / trained", "wall s",
                           "peak RSS sum (MiB)"))
     memory = report.table("peak RSS per process (MiB, VmHWM; median over repeats)",
                           ("system", "process", "count", "peak RSS (MiB)"), left=("system", "process"))
     for r in results:
         peaks = r.median_peaks()
         speed.add_row(r.system, f"{r.median_fps:,.0f}", f"{min(r.fps):,.0f}..{max(r.fps):,.0f}",
-                      f"{r.median_fps / reference:.2f}" if reference else "-", f"{statistics.median(r.success):.0%}",
+                      f"{r.median_fps / reference[_algo(r.system)[1]]:.2f}" if _algo(r.system)[1] in reference else "-",
+                      f"{statistics.median(r.success):.0%}",
                       f"{statistics.median(r.made_per_trained):.2f}", f"{statistics.median(r.wall_s):.0f}",
                       f"{sum(map(sum, peaks.values())):,.0f}")
         for role, ms in peaks.items():

@@ -34,15 +34,16 @@ def test_a_seed_that_never_reaches_counts_as_the_slowest():
 
 @pytest.mark.integration
 @pytest.mark.timeout(240)
-@pytest.mark.parametrize("system", ["up"] + (["torch-ac"] if HAS_TORCH_AC else []))
-def test_a_run_stops_once_every_threshold_is_passed(system):
+@pytest.mark.parametrize("system, update", [("up", 160), ("up-ppo", 4096)]  # frames per update: 2 workers x 16 envs x T
+                         + ([("torch-ac", 80), ("torch-ac-ppo", 2048)] if HAS_TORCH_AC else []))  # 16 procs x T
+def test_a_run_stops_once_every_threshold_is_passed(system, update):
     # 50 episodes of an untrained policy on M1S1 hold at least one success (about 15% each;
     # none in 50 has odds of 3 in 10,000), so 2% is passed at the first snapshot, long before
     # the budget.
     cfg = BenchLearnConfig(eval_every=2000, episodes=50, max_frames=400_000)
     run = measure(cfg, system, "M1S1:0.02", seed=0)
     frames, seconds = run.reached["0.02"]
-    assert frames == run.evals[0][0] and 2000 <= frames < 4000
+    assert frames == run.evals[0][0] and 2000 <= frames < 2000 + update  # the first snapshot past 2000
     assert 0 < seconds <= run.seconds
     assert run.frames < cfg.max_frames, "the run went on to its budget instead of stopping"
     assert run.cpu_s > 0 and run.fps > 0

@@ -21,7 +21,7 @@ HAS_TORCH_AC = importlib.util.find_spec("torch_ac") is not None
 @pytest.mark.integration
 @pytest.mark.timeout(300)
 def test_bench_train_prints_the_table():
-    systems = ["up-sync-1", "up-unbounded-2", "local"] + (["torch-ac"] if HAS_TORCH_AC else [])
+    systems = ["up-sync-1", "up-unbounded-2", "local", "local-ppo"] + (["torch-ac"] if HAS_TORCH_AC else [])
     args = ["bench", "train", "--frames", "400", "--repeats", "1"]
     for s in systems:
         args += ["--system", s]
@@ -39,7 +39,7 @@ def test_bench_train_prints_the_table():
 def test_bench_train_rejects_an_unknown_system():
     result = CliRunner().invoke(app, ["bench", "train", "--system", "up-fast-2"])
     assert result.exit_code == 2
-    assert "up-<sync|pipelined|async|unbounded>-<workers>" in result.output and "Traceback" not in result.output
+    assert "up-<sync|pipelined|async|unbounded>-<workers>[x<envs>][-ppo]" in result.output and "Traceback" not in result.output
 
 
 def _reference(model: ACModel, images, directions, tokens) -> torch.Tensor:
