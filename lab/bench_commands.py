@@ -102,7 +102,7 @@ def bench_train(
     subtask: Annotated[str, typer.Option(help="Subtask every system trains on.")] = "M1S1",
     frames: Annotated[int, typer.Option(help="Frames each system trains on per repeat.")] = 100_000,
     repeats: Annotated[int, typer.Option(help="Repeats of each system, interleaved; medians are shown.")] = 3,
-    system: Annotated[Optional[list[str]], typer.Option("--system", help="up-<sync|pipelined|async|unbounded>-<workers>[x<envs per worker>] (unbounded: async without credits), local or torch-ac (repeatable; default all).")] = None,
+    system: Annotated[Optional[list[str]], typer.Option("--system", help="up-<sync|pipelined|async|unbounded>-<workers>[x<envs per worker>][-ppo] (unbounded: async without credits), local[-<envs>][-ppo] (the floor at that batch) or torch-ac[-ppo] (repeatable; default all).")] = None,
     envs: Annotated[int, typer.Option(help="Environments per worker and in the local reference.")] = 16,
     torch_ac_procs: Annotated[int, typer.Option(help="torch-ac's env processes.")] = 16,
     threads: Annotated[int, typer.Option(help="torch threads of every training and acting process.")] = 1,

@@ -5,7 +5,8 @@ subtask for the same frames, ours with the defaults of `common.rl.a2c.A2CConfig`
 - `up sync|pipelined|async xN`: the distributed system, exactly `tscl up --no-progress` (embedded router,
   learner, N workers of `envs` environments, or M with `up-sync-2xM`) on a free loopback port;
   `up-unbounded-N` is async without backpressure (`[learner] credits = -1`), as before credits;
-- `local`: the single-process reference `lab.local.train_local` (`envs` environments);
+- `local`: the single-process reference `lab.local.train_local` (`envs` environments, or N with
+  `local-N`): the floor of the distributed system at the same batch, with no transport;
 - `torch-ac`: torch_ac.A2CAlgo on its ParallelEnv of `torch_ac_procs` processes, our model
   behind a small adapter, with rl-starter-files' A2C hyper-parameters (`RL_STARTER_A2C`);
 - a `-ppo` suffix (`up-sync-2x8-ppo`, `local-ppo`, `torch-ac-ppo`) trains PPO instead: ours with
@@ -45,8 +46,8 @@ from common.runtime import run_folder
 from common.wire.transport import free_endpoint
 
 SYSTEMS = ("up-sync-1", "up-sync-2", "up-async-1", "up-async-2", "up-sync-2x32", "up-async-2x32", "local", "torch-ac")
-PEERS = ("local", "torch-ac", "local-ppo", "torch-ac-ppo")
-"""The single-process systems (each trains every frame it makes)."""
+PEERS = ("local", "torch-ac")
+"""The single-process systems (each trains every frame it makes), local also as local-<envs>."""
 MODES = ("sync", "pipelined", "async", "unbounded")
 """unbounded: async with the workers never held back (no credits)."""
 
@@ -81,8 +82,8 @@ class BenchTrainConfig:
             if getattr(self, name) < lo:
                 raise ValueError(f"bench.{name} must be >= {lo}, got {getattr(self, name)}")
         for s in self.systems:
-            if s not in PEERS and _up_system(s, self.envs) is None:
-                raise ValueError(f"bench system {s!r} is not local[-ppo], torch-ac[-ppo] or "
+            if _local_envs(s, self.envs) is None and _algo(s)[0] not in PEERS and _up_system(s, self.envs) is None:
+                raise ValueError(f"bench system {s!r} is not local[-<envs>][-ppo], torch-ac[-ppo] or "
                                  f"up-<{'|'.join(MODES)}>-<workers>[x<envs>][-ppo]")
 
 
@@ -96,6 +97,15 @@ def default_systems() -> tuple[str, ...]:
 def _algo(name: str) -> tuple[str, str]:
     """'up-sync-2-ppo' -> ('up-sync-2', 'ppo'), 'local' -> ('local', 'a2c')."""
     return (name[:-len("-ppo")], "ppo") if name.endswith("-ppo") else (name, "a2c")
+
+
+def _local_envs(name: str, envs: int) -> int | None:
+    """'local' -> envs, 'local-32-ppo' -> 32; None if not a local system."""
+    name = _algo(name)[0]
+    if name == "local":
+        return envs
+    head, _, n = name.partition("-")
+    return int(n) if head == "local" and n.isdigit() and int(n) >= 1 else None
 
 
 def _up_system(name: str, envs: int) -> tuple[str, int, int, str] | None:
@@ -267,11 +277,11 @@ def _child() -> None:
 
     torch.set_num_threads(cfg.threads)
     torch.set_num_interop_threads(1)
-    system, algo = _algo(system)
-    if system == "local":
+    local, algo = _local_envs(system, cfg.envs), _algo(system)[1]
+    if local is not None:
         from lab.local import train_local
 
-        _, stats = train_local(subtask=cfg.subtask, frames=cfg.frames, envs=cfg.envs, seed=cfg.seed, algo=algo)
+        _, stats = train_local(subtask=cfg.subtask, frames=cfg.frames, envs=local, seed=cfg.seed, algo=algo)
         print(json.dumps({"fps": stats["fps"], "success": stats["recent_success"]}))
     else:
         print(json.dumps(train_torch_ac(subtask=cfg.subtask, frames=cfg.frames, procs=cfg.torch_ac_procs, seed=cfg.seed,
@@ -379,19 +389,28 @@ def tables(results: list, cfg: BenchTrainConfig, load: str) -> list:
     """Frames/s of each system against torch-ac's, and peak memory per process."""
     from lab import report
 
-    # Each system against torch-ac with the same algorithm (the -ppo ones against torch-ac-ppo).
+    # Each system against torch-ac with the same algorithm (the -ppo ones against torch-ac-ppo), and each
+    # tscl up against its floor: the single-process loop with as many envs (workers x envs) and the same algorithm.
     reference = {_algo(r.system)[1]: r.median_fps for r in results if _algo(r.system)[0] == "torch-ac"}
+    floors = {(_local_envs(r.system, cfg.envs), _algo(r.system)[1]): r.median_fps for r in results
+              if _local_envs(r.system, cfg.envs) is not None}
+
+    def vs_floor(r) -> str:
+        up = _up_system(r.system, cfg.envs)
+        floor = None if up is None else floors.get((up[1] * up[2], up[3]))
+        return f"{r.median_fps / floor:.2f}" if floor else "-"
+
     speed = report.table(f"training on {cfg.subtask}, {cfg.frames:,} frames, median of {cfg.repeats} repeat(s), "
                          f"{cfg.threads} torch thread(s) per process; {load}",
-                         ("system", "frames/s", "min..max", "vs torch-ac (same algo)", "success", "made / trained", "wall s",
-                          "peak RSS sum (MiB)"))
+                         ("system", "frames/s", "min..max", "vs torch-ac (same algo)", "vs local, same batch", "success",
+                          "made / trained", "wall s", "peak RSS sum (MiB)"))
     memory = report.table("peak RSS per process (MiB, VmHWM; median over repeats)",
                           ("system", "process", "count", "peak RSS (MiB)"), left=("system", "process"))
     for r in results:
         peaks = r.median_peaks()
         speed.add_row(r.system, f"{r.median_fps:,.0f}", f"{min(r.fps):,.0f}..{max(r.fps):,.0f}",
                       f"{r.median_fps / reference[_algo(r.system)[1]]:.2f}" if _algo(r.system)[1] in reference else "-",
-                      f"{statistics.median(r.success):.0%}",
+                      vs_floor(r), f"{statistics.median(r.success):.0%}",
                       f"{statistics.median(r.made_per_trained):.2f}", f"{statistics.median(r.wall_s):.0f}",
                       f"{sum(map(sum, peaks.values())):,.0f}")
         for role, ms in peaks.items():

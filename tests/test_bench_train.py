@@ -65,3 +65,23 @@ def test_policy_mission_cache_matches_the_model_and_follows_new_weights():
     policy.load_state_dict(other.state_dict())
     np.testing.assert_array_equal(policy(images, directions, tokens)[0],
                                   _reference(other, images, directions, tokens).argmax(1).numpy())
+
+
+def test_each_up_system_is_compared_with_the_local_loop_at_its_batch_and_torch_ac_of_its_algorithm():
+    from rich.console import Console
+
+    from lab.bench_train import BenchTrainConfig, Result, tables
+
+    def result(system, fps):
+        return Result(system, fps=[fps], wall_s=[1.0], success=[0.5], peak_rss_mib=[{"main": [100.0]}], made_per_trained=[1.0])
+
+    cfg = BenchTrainConfig(systems=("up-sync-2x8", "local", "up-sync-2x8-ppo", "local-16-ppo", "torch-ac-ppo"))
+    results = [result("up-sync-2x8", 3000.0), result("local", 4000.0), result("up-sync-2x8-ppo", 4500.0),
+               result("local-16-ppo", 5000.0), result("torch-ac-ppo", 1500.0)]
+    console = Console(width=250, record=True)
+    console.print(tables(results, cfg, "load")[0])
+    rows = {line.split("│")[1].strip(): [c.strip() for c in line.split("│")[2:]] for line in console.export_text().splitlines()
+            if line.startswith("│")}
+    assert rows["up-sync-2x8"][2:4] == ["-", "0.75"]  # no torch-ac A2C here; 3000 / local's 4000 (16 envs = 2 x 8)
+    assert rows["up-sync-2x8-ppo"][2:4] == ["3.00", "0.90"]  # vs torch-ac-ppo 1500, vs local-16-ppo 5000
+    assert rows["local"][3] == "-"
