@@ -206,8 +206,10 @@ class _Intake:
     def weights(self, trainer) -> bytes:
         """The weights message of the trainer as it is now, with the credits granted from now on."""
         w = trainer.weights(self.mode)
-        return messages.encode(w if self.credits is None else dataclasses.replace(
-            w, credits=self.credits.grant(self.live.snapshot()), credit_epoch=self.credits.epoch))
+        if self.credits is None:
+            return messages.encode(w)
+        credits, received = self.credits.grant(self.live.snapshot())
+        return messages.encode(dataclasses.replace(w, credits=credits, received=received))
 
     def next_batch(self, version: int, stop: threading.Event, on_idle: Callable[[], None]) -> list[messages.Trajectory]:
         """Block until there is something to train on at `version` (or stop: []); `on_idle` every

@@ -9,7 +9,6 @@ policy lag"); `Credits` keeps async workers from making rollouts the learner wou
 from __future__ import annotations
 
 import collections
-import secrets
 import time
 from typing import Callable
 
@@ -95,68 +94,68 @@ class Rounds:
 
 
 class Credits:
-    """async backpressure: how many rollouts each live worker may have sent in all.
+    """async backpressure: how many rollouts each live worker may have in flight.
 
     Without it async workers step however far the learner falls behind, and the learner drops
-    what they make as stale or from its full inbox. Here at most `budget` rollouts are
-    outstanding (granted but not yet arrived) across the workers. With `budget` = the lag cap L,
+    what they make as stale or from its full inbox. Here at most `budget` credits are out across
+    the live workers; a credit is spent when a rollout arrives. With `budget` = the lag cap L,
     a rollout started at version v is trained by version v + L as long as no rollout granted
     after it arrives before it (workers of about the same speed): every update in between trains
     at least one of the L - 1 others outstanding when it started. A freed credit goes to the live
-    worker with the fewest outstanding, then the fewest granted, so with more workers than
-    credits they take turns. Credits travel in the weights message (`credits`, counted since
-    `epoch`, this learner's start); the worker side is `services.worker.Following.may_send`.
+    worker with the fewest, then to the one given fewest so far, so with more workers than
+    credits they take turns.
 
-    A worker gone from the live set is forgotten; one whose seq goes back (a new process under
-    the same id) is counted from its first rollout; a gap in a worker's seqs (rollouts lost on
-    the way) counts as arrived. Credits out for `reclaim_after_s` with nothing arriving from
-    their worker (a stalled worker) return to the pool, so a lost message never starves the run.
+    The weights message carries, per worker, its credits and `received`: seq + 1 of the newest
+    rollout the learner has had from it, so that both sides count in the worker's own seqs and
+    nothing has to be agreed after a restart (the worker side is
+    `services.worker.Following.may_send`). A worker gone from the live set is forgotten and its
+    credits freed; a gap in a worker's seqs (rollouts lost on the way) spends the lost ones'
+    credits too; a seq that goes back (a new process under the same id) starts its count again.
+    Credits out for `reclaim_after_s` with nothing arriving from their worker (a stalled worker)
+    return to the pool.
     """
 
-    def __init__(self, budget: int, *, epoch: int | None = None, reclaim_after_s: float = 30.0,
-                 clock: Callable[[], float] = time.monotonic):
+    def __init__(self, budget: int, *, reclaim_after_s: float = 30.0, clock: Callable[[], float] = time.monotonic):
         if budget < 1:
             raise ValueError(f"credits budget must be >= 1, got {budget}")
         self.budget, self.reclaim_after_s, self.clock = budget, reclaim_after_s, clock
-        self.epoch = secrets.randbits(62) if epoch is None else epoch
-        self._granted: dict[str, int] = {}
-        self._arrived: dict[str, int] = {}
-        self._seq: dict[str, int] = {}
+        self._credits: dict[str, int] = {}
+        self._received: dict[str, int] = {}
+        self._given: dict[str, int] = {}
         self._heard: dict[str, float] = {}
 
     def arrived(self, worker: str, seq: int) -> None:
         """A rollout of `worker` reached the learner (trained or dropped: its credit is spent either way)."""
-        last = self._seq.get(worker)
-        if last is not None and seq <= last:  # a new process under the same id
-            self._granted[worker] = self._arrived[worker] = 0
-        step = 1 if last is None or seq <= last else seq - last  # a gap: rollouts lost on the way
-        self._arrived[worker] = self._arrived.get(worker, 0) + step
-        # More than granted: sent for an earlier learner, or before its first credit.
-        self._granted[worker] = max(self._granted.get(worker, 0), self._arrived[worker])
-        self._seq[worker], self._heard[worker] = seq, self.clock()
+        last = self._received.get(worker)
+        spent = 1 if last is None or seq + 1 <= last else seq + 1 - last
+        self._credits[worker] = max(0, self._credits.get(worker, 0) - spent)
+        self._received[worker], self._heard[worker] = seq + 1, self.clock()
 
     def outstanding(self, worker: str) -> int:
-        return self._granted.get(worker, 0) - self._arrived.get(worker, 0)
+        return self._credits.get(worker, 0)
 
-    def grant(self, live: set[str]) -> dict[str, int]:
-        """Hand out the free credits among the live workers -> {worker: rollouts it may have sent in all}."""
+    def grant(self, live: set[str]) -> tuple[dict[str, int], dict[str, int]]:
+        """Hand out the free credits among the live workers -> ({worker: credits}, {worker: received})."""
         now = self.clock()
-        for worker in set(self._granted) - live:
-            for counts in (self._granted, self._arrived, self._seq, self._heard):
+        for worker in (set(self._credits) | set(self._received)) - live:
+            for counts in (self._credits, self._received, self._given, self._heard):
                 counts.pop(worker, None)
-        for worker in live - set(self._granted):
-            self._granted[worker], self._arrived[worker], self._heard[worker] = 0, 0, now
         for worker in live:
-            if self.outstanding(worker) and now - self._heard[worker] > self.reclaim_after_s:
-                self._arrived[worker], self._heard[worker] = self._granted[worker], now
-        for _ in range(max(self.budget - sum(self.outstanding(w) for w in live), 0)):
-            worker = min(live, key=lambda w: (self.outstanding(w), self._granted[w], w), default=None)
+            self._credits.setdefault(worker, 0)
+            self._given.setdefault(worker, 0)
+            self._heard.setdefault(worker, now)
+            if self._credits[worker] and now - self._heard[worker] > self.reclaim_after_s:
+                self._credits[worker], self._heard[worker] = 0, now
+        for _ in range(max(self.budget - sum(self._credits[w] for w in live), 0)):
+            worker = min(live, key=lambda w: (self._credits[w], self._given[w], w), default=None)
             if worker is None:
                 break
-            if not self.outstanding(worker):
+            if not self._credits[worker]:
                 self._heard[worker] = now  # the wait for its first rollout starts now
-            self._granted[worker] += 1
-        return dict(self._granted)
+            self._credits[worker] += 1
+            self._given[worker] += 1
+        return ({w: self._credits[w] for w in live},
+                {w: self._received[w] for w in live if w in self._received})
 
 
 class RolloutCheck:

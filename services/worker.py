@@ -78,8 +78,6 @@ class Following:
     def __init__(self):
         self.weights: messages.Weights | None = None
         self.sent = 0
-        self.spent = 0
-        """Rollouts sent since the learner that grants credits (its `credit_epoch`) was first seen."""
 
     def check(self, w: messages.Weights) -> None:
         # The learner's versions never go backwards (it resumes from its high-water mark), so an
@@ -88,19 +86,27 @@ class Following:
             raise ValueError(f"weights version {w.version} is older than the current {self.weights.version}")
 
     def adopt(self, w: messages.Weights) -> None:
-        if self.weights is None or w.credit_epoch != self.weights.credit_epoch:
-            self.spent = 0  # a learner (re)started: it counts this worker's rollouts from now on
         self.weights = w
 
     def may_send(self, worker: str) -> bool:
         """False while an async learner's credits (backpressure) say this worker has made enough rollouts
-        for now: it waits for weights with more. Weights without credits set no limit."""
-        credits = self.weights.credits
-        return credits is None or self.spent < credits.get(worker, 0)
+        for now: it waits for weights with more. Weights without credits set no limit.
+
+        The credits count beyond the rollouts the learner has had from this worker (`received`), in
+        the worker's own seqs, so a learner that restarted, or forgot a worker cut off for a while,
+        needs no agreement on where to count from: until it has had a rollout of this process, a
+        credit above 0 lets the worker send."""
+        if self.weights.credits is None:
+            return True
+        credits = self.weights.credits.get(worker, 0)
+        received = (self.weights.received or {}).get(worker)
+        if received is None or received > self.sent:  # nothing of this process has reached this learner yet
+            return credits > 0
+        return self.sent < received + credits
 
     def sent_one(self) -> bool:
         """A rollout was published: True if the worker now waits for the next weights version."""
-        self.sent, self.spent = self.sent + 1, self.spent + 1
+        self.sent += 1
         return self.weights.sync and not (self.weights.pipeline and self.sent == 1)
 
 

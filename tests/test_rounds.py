@@ -139,13 +139,13 @@ def test_a_worker_refuses_weights_older_than_its_own():
 
 def test_credits_never_leave_more_than_the_budget_outstanding():
     credits = Credits(4, clock=FakeClock())
-    assert credits.grant({"w0", "w1"}) == {"w0": 2, "w1": 2}  # shared out evenly
-    assert credits.grant({"w0", "w1"}) == {"w0": 2, "w1": 2}  # nothing came back: nothing more
+    assert credits.grant({"w0", "w1"}) == ({"w0": 2, "w1": 2}, {})  # shared out evenly; nothing received yet
+    assert credits.grant({"w0", "w1"})[0] == {"w0": 2, "w1": 2}  # nothing came back: nothing more
     credits.arrived("w0", 0)
-    assert credits.grant({"w0", "w1"}) == {"w0": 3, "w1": 2}  # w0's spent credit goes back to it
+    assert credits.grant({"w0", "w1"}) == ({"w0": 2, "w1": 2}, {"w0": 1})  # w0's spent credit goes back to it
     credits.arrived("w1", 0)
     credits.arrived("w1", 1)
-    assert credits.grant({"w0", "w1"}) == {"w0": 3, "w1": 4}
+    assert credits.grant({"w0", "w1"}) == ({"w0": 2, "w1": 2}, {"w0": 1, "w1": 2})
     assert sum(credits.outstanding(w) for w in ("w0", "w1")) == 4
 
 
@@ -153,80 +153,86 @@ def test_with_more_workers_than_credits_they_take_turns():
     credits = Credits(2, clock=FakeClock())
     live = {"w0", "w1", "w2", "w3"}
     sent = {w: 0 for w in live}
-    for _ in range(20):  # each time, every worker with a credit left sends one rollout
-        grants = credits.grant(live)
-        assert sum(grants[w] - sent[w] for w in live) <= 2
+    for _ in range(20):  # each time, every worker with a credit sends one rollout
+        grants, _ = credits.grant(live)
+        assert sum(grants.values()) <= 2
         for w in sorted(live):
-            if sent[w] < grants[w]:
+            if grants[w]:
                 credits.arrived(w, sent[w])
                 sent[w] += 1
     assert set(sent.values()) == {10}  # 40 rollouts, ten each
 
 
-def test_a_worker_that_left_or_restarted_starts_again_from_zero():
+def test_a_worker_that_left_or_restarted_is_counted_from_its_next_rollout():
     credits = Credits(2, clock=FakeClock())
     credits.grant({"w0"})
     for seq in range(5):
         credits.arrived("w0", seq)
-    assert credits.grant({"w0"})["w0"] == 7
-    assert credits.grant({"w1"}) == {"w1": 2}  # w0 gone: forgotten, its credits free
-    assert credits.grant({"w0", "w1"})["w0"] == 0  # back, but w1 holds both credits
+    assert credits.grant({"w0"}) == ({"w0": 2}, {"w0": 5})
+    assert credits.grant({"w1"}) == ({"w1": 2}, {})  # w0 gone: forgotten, its credits free
+    assert credits.grant({"w0", "w1"}) == ({"w0": 0, "w1": 2}, {})  # back, but w1 holds both credits
     credits.arrived("w1", 0)
-    assert credits.grant({"w0", "w1"}) == {"w0": 1, "w1": 2}
-    credits.arrived("w1", 9)  # a jump: rollouts lost on the way are forgiven
-    credits.arrived("w1", 0)  # its seq went back: a new process under the same id
-    assert credits.outstanding("w1") == 0 and credits.grant({"w0", "w1"})["w1"] == 2
+    assert credits.grant({"w0", "w1"}) == ({"w0": 1, "w1": 1}, {"w1": 1})
+    credits.arrived("w1", 9)  # a gap: the lost rollouts' credits are spent too
+    assert credits.outstanding("w1") == 0
+    credits.grant({"w0", "w1"})
+    credits.arrived("w1", 0)  # its seq went back: a new process under the same id, counted from here
+    assert credits.grant({"w0", "w1"})[1]["w1"] == 1
 
 
 def test_credits_out_too_long_with_nothing_arriving_return_to_the_pool():
     clock = FakeClock()
     credits = Credits(1, reclaim_after_s=30.0, clock=clock)
-    assert credits.grant({"w0", "w1"}) == {"w0": 1, "w1": 0}
+    assert credits.grant({"w0", "w1"})[0] == {"w0": 1, "w1": 0}
     clock.t += 29
-    assert credits.grant({"w0", "w1"}) == {"w0": 1, "w1": 0}
+    assert credits.grant({"w0", "w1"})[0] == {"w0": 1, "w1": 0}
     clock.t += 2  # w0's rollout is lost, or w0 stalled: the credit goes to w1
-    assert credits.grant({"w0", "w1"}) == {"w0": 1, "w1": 1}
+    assert credits.grant({"w0", "w1"})[0] == {"w0": 0, "w1": 1}
     with pytest.raises(ValueError, match="budget must be >= 1"):
         Credits(0)
 
 
-def test_a_worker_sends_only_while_it_has_credits():
+def _credited(version, credits, received=None):
+    return m.make_weights(version, 0, {}, False, credits=credits, received=received)
+
+
+def test_a_worker_sends_only_while_it_has_credits_beyond_what_the_learner_received():
     following = Following()
-    following.adopt(m.make_weights(3, 0, {}, False, credits={"w0": 2, "w1": 5}))
+    following.adopt(_credited(3, {"w0": 2, "w1": 5}, {"w0": 0}))
     sends = []
     for _ in range(3):
         sends.append(following.may_send("w0"))
         following.sent_one()
-    assert sends == [True, True, False] and not following.may_send("w9")  # not listed: not granted yet
-    following.adopt(_weights(4, "async"))  # no credits in the message: no limit
+    assert sends == [True, True, False] and not following.may_send("w9")  # not listed: no credits yet
+    following.adopt(_credited(4, {"w0": 1, "w1": 5}, {"w0": 2}))  # two received; the third is the one credit
+    assert not following.may_send("w0")
+    following.adopt(_credited(5, {"w0": 2, "w1": 5}, {"w0": 2}))
+    assert following.may_send("w0")  # 3 sent < 2 received + 2
+    following.adopt(_weights(5, "async"))  # no credits in the message: no limit
     assert following.may_send("w0")
 
 
-def test_a_worker_counts_its_rollouts_again_for_a_restarted_learner():
+def test_a_worker_unknown_to_the_learner_sends_while_it_holds_a_credit():
     following = Following()
-    following.adopt(m.make_weights(3, 0, {}, False, credits={"w0": 1}, credit_epoch=7))
-    following.sent_one()
+    following.adopt(_weights(0, "async"))
+    for _ in range(7):
+        following.sent_one()
+    # A restarted learner, or one that forgot this worker while its link was down: nothing received.
+    following.adopt(_credited(0, {"w0": 1}))
+    assert following.may_send("w0")
+    following.adopt(_credited(0, {"w0": 0}))
     assert not following.may_send("w0")
-    following.adopt(m.make_weights(4, 0, {}, False, credits={"w0": 1}, credit_epoch=7))
-    assert not following.may_send("w0")  # the same learner: still spent
-    following.adopt(m.make_weights(0, 0, {}, False, credits={"w0": 1}, credit_epoch=8))
-    assert following.may_send("w0") and following.sent == 1  # a new learner counts from here; seq goes on
-
-
-def test_a_restarted_learner_counts_a_worker_from_its_first_rollout():
-    credits = Credits(2, epoch=8, clock=FakeClock())
-    assert credits.grant({"w0"}) == {"w0": 2}
-    credits.arrived("w0", 300)  # made for the learner before this one: its seq is far along
-    assert credits.outstanding("w0") == 1 and credits.grant({"w0"}) == {"w0": 3}
-    credits.arrived("w0", 301)
-    credits.arrived("w0", 302)
-    assert credits.outstanding("w0") == 0
+    # A learner that knows this id's earlier process (seq 40): counted as unknown, not as 40 ahead.
+    following.adopt(_credited(1, {"w0": 1}, {"w0": 41}))
+    assert following.may_send("w0")
+    following.adopt(_credited(2, {"w0": 1}, {"w0": 7}))  # its rollout 6 (the last sent) arrived: one more may go
+    assert following.may_send("w0") and (following.sent_one() or True) and not following.may_send("w0")
 
 
 def test_credits_travel_in_the_weights_message_and_are_checked():
-    w = m.make_weights(1, 10, {"a": np.zeros(2, np.float32)}, False, credits={"w0": 3}, credit_epoch=2**61)
+    w = m.make_weights(1, 10, {"a": np.zeros(2, np.float32)}, False, credits={"w0": 3}, received={"w0": 2**40})
     back = m.decode(m.encode(w), m.Weights)
-    assert back.credits == {"w0": 3} and back.credit_epoch == 2**61
+    assert back.credits == {"w0": 3} and back.received == {"w0": 2**40}
     assert m.decode(m.encode(m.make_weights(1, 10, {"a": np.zeros(2, np.float32)}, True)), m.Weights).credits is None
     bad = dataclasses.replace(w, credits={"w0": -1})
     with pytest.raises(m.MessageError, match="credits"):

@@ -190,11 +190,12 @@ class Weights(Message):
     pipeline: bool = _wire(_bool, "with sync: workers collect one rollout ahead, so each round trains rollouts one version old (V-trace)")
     frames_per_env: int = _wire(_int(1, 10_000), "steps per environment in each rollout the learner asks for (A2C's n)")
     credits: dict[str, int] | None = _wire(
-        _optional(lambda x: _int_map(x)), "async: per worker id, the rollouts it may have sent in all since `credit_epoch` "
-                                          "began; a worker at its count waits for more, one not listed waits too; nil: no limit",
-        default=None)
-    credit_epoch: int = _wire(_int(), "names the learner process that counts `credits`: a worker counts its rollouts "
-                                      "from 0 again when it changes", default=0)
+        _optional(lambda x: _int_map(x)), "async: per worker id, the rollouts it may have sent beyond the ones the learner "
+                                          "has had (`received`); a worker not listed waits; nil: no limit", default=None)
+    received: dict[str, int] | None = _wire(
+        _optional(lambda x: _int_map(x)), "async: per worker id, seq + 1 of the newest rollout the learner has had from "
+                                          "it; a worker not listed (or listed beyond its own count: an earlier process) "
+                                          "may send while its credits are above 0", default=None)
 
     def validate(self) -> None:
         if self.checksum != params_checksum(self.params):
@@ -245,9 +246,10 @@ def params_checksum(params: dict[str, np.ndarray]) -> str:
 
 
 def make_weights(version: int, frames: int, params: dict[str, np.ndarray], sync: bool, *, pipeline: bool = False,
-                 frames_per_env: int = 5, credits: dict[str, int] | None = None, credit_epoch: int = 0) -> Weights:
+                 frames_per_env: int = 5, credits: dict[str, int] | None = None,
+                 received: dict[str, int] | None = None) -> Weights:
     return Weights(version=version, frames=frames, params=params, checksum=params_checksum(params), sync=sync,
-                   pipeline=pipeline, frames_per_env=frames_per_env, credits=credits, credit_epoch=credit_epoch)
+                   pipeline=pipeline, frames_per_env=frames_per_env, credits=credits, received=received)
 
 
 @dataclass(frozen=True, kw_only=True)
