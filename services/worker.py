@@ -78,6 +78,8 @@ class Following:
     def __init__(self):
         self.weights: messages.Weights | None = None
         self.sent = 0
+        self._base: int | None = None
+        """While the learner has had nothing of this process: the count its credits are spent from."""
 
     def check(self, w: messages.Weights) -> None:
         # The learner's versions never go backwards (it resumes from its high-water mark), so an
@@ -94,15 +96,19 @@ class Following:
 
         The credits count beyond the rollouts the learner has had from this worker (`received`), in
         the worker's own seqs, so a learner that restarted, or forgot a worker cut off for a while,
-        needs no agreement on where to count from: until it has had a rollout of this process, a
-        credit above 0 lets the worker send."""
+        needs no agreement on where to count from. Until it has had a rollout of this process, they
+        count from where the worker stood when that began, or when the learner last granted it
+        none (so a credit taken back from a stalled worker and given again lets it send again)."""
         if self.weights.credits is None:
             return True
         credits = self.weights.credits.get(worker, 0)
         received = (self.weights.received or {}).get(worker)
-        if received is None or received > self.sent:  # nothing of this process has reached this learner yet
-            return credits > 0
-        return self.sent < received + credits
+        if received is not None and received <= self.sent:
+            self._base = None
+            return self.sent < received + credits
+        if self._base is None or credits == 0:  # nothing of this process has reached this learner yet
+            self._base = self.sent
+        return self.sent < self._base + credits
 
     def sent_one(self) -> bool:
         """A rollout was published: True if the worker now waits for the next weights version."""

@@ -220,12 +220,17 @@ def test_a_worker_unknown_to_the_learner_sends_while_it_holds_a_credit():
     # A restarted learner, or one that forgot this worker while its link was down: nothing received.
     following.adopt(_credited(0, {"w0": 1}))
     assert following.may_send("w0")
-    following.adopt(_credited(0, {"w0": 0}))
+    following.sent_one()
+    following.adopt(_credited(1, {"w0": 1}))  # the same credit again: that rollout has not arrived yet
     assert not following.may_send("w0")
-    # A learner that knows this id's earlier process (seq 40): counted as unknown, not as 40 ahead.
-    following.adopt(_credited(1, {"w0": 1}, {"w0": 41}))
+    following.adopt(_credited(2, {"w0": 0}))  # taken back (it never arrived) ...
+    assert not following.may_send("w0")
+    following.adopt(_credited(3, {"w0": 1}))  # ... and given again: one more may go
     assert following.may_send("w0")
-    following.adopt(_credited(2, {"w0": 1}, {"w0": 7}))  # its rollout 6 (the last sent) arrived: one more may go
+    # A learner that knows this id's earlier process (seq 40): counted as unknown, not as 40 ahead.
+    following.adopt(_credited(4, {"w0": 1}, {"w0": 41}))
+    assert following.may_send("w0")
+    following.adopt(_credited(5, {"w0": 1}, {"w0": 8}))  # its rollout 7 (the last sent) arrived: one more may go
     assert following.may_send("w0") and (following.sent_one() or True) and not following.may_send("w0")
 
 

@@ -195,7 +195,7 @@ class Weights(Message):
     received: dict[str, int] | None = _wire(
         _optional(lambda x: _int_map(x)), "async: per worker id, seq + 1 of the newest rollout the learner has had from "
                                           "it; a worker not listed (or listed beyond its own count: an earlier process) "
-                                          "may send while its credits are above 0", default=None)
+                                          "spends its credits from where it stood when that began", default=None)
 
     def validate(self) -> None:
         if self.checksum != params_checksum(self.params):
