@@ -58,13 +58,8 @@ class A2CConfig:
 
     def validate(self) -> None:
         """Raise ValueError naming the first field outside its allowed range."""
-        checks = [
-            ("lr", self.lr > 0, "> 0"),
-            ("gamma", 0 <= self.gamma <= 1, "in [0, 1]"),
-            ("gae_lambda", 0 <= self.gae_lambda <= 1, "in [0, 1]"),
-            ("entropy_coef", self.entropy_coef >= 0, ">= 0"),
-            ("value_coef", self.value_coef >= 0, ">= 0"),
-            ("max_grad_norm", self.max_grad_norm > 0, "> 0"),
+        raise_first_failed(self, [
+            *shared_checks(self),
             ("optimizer", self.optimizer in ("rmsprop", "adam"), "one of 'rmsprop', 'adam'"),
             ("rmsprop_alpha", 0 <= self.rmsprop_alpha < 1, "in [0, 1)"),
             ("rmsprop_eps", self.rmsprop_eps > 0, "> 0"),
@@ -73,10 +68,26 @@ class A2CConfig:
              "an integer >= 1"),
             ("vtrace_rho_bar", self.vtrace_rho_bar > 0, "> 0"),
             ("vtrace_c_bar", self.vtrace_c_bar > 0, "> 0"),
-        ]
-        for name, ok, allowed in checks:
-            if not ok:  # NaN fails every comparison, so it is rejected too
-                raise ValueError(f"A2CConfig.{name} must be {allowed}, got {getattr(self, name)!r}")
+        ])
+
+
+def shared_checks(cfg) -> list[tuple[str, bool, str]]:
+    """(field, holds, allowed) for the settings A2C's and PPO's configs share."""
+    return [
+        ("lr", cfg.lr > 0, "> 0"),
+        ("gamma", 0 <= cfg.gamma <= 1, "in [0, 1]"),
+        ("gae_lambda", 0 <= cfg.gae_lambda <= 1, "in [0, 1]"),
+        ("entropy_coef", cfg.entropy_coef >= 0, ">= 0"),
+        ("value_coef", cfg.value_coef >= 0, ">= 0"),
+        ("max_grad_norm", cfg.max_grad_norm > 0, "> 0"),
+    ]
+
+
+def raise_first_failed(cfg, checks: list[tuple[str, bool, str]]) -> None:
+    """ValueError naming the first field of `checks` that does not hold."""
+    for name, ok, allowed in checks:
+        if not ok:  # NaN fails every comparison, so it is rejected too
+            raise ValueError(f"{type(cfg).__name__}.{name} must be {allowed}, got {getattr(cfg, name)!r}")
 
 
 def gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor,

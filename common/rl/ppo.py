@@ -15,7 +15,7 @@ import torch
 from torch import nn
 from torch.distributions import Categorical
 
-from common.rl.a2c import evaluate, gae
+from common.rl.a2c import evaluate, gae, raise_first_failed, shared_checks
 from common.rl.model import as_tensor
 from common.rl.rollout import Rollout
 
@@ -62,14 +62,9 @@ class PPOConfig:
         def integer(x, lo):
             return isinstance(x, int) and not isinstance(x, bool) and x >= lo
 
-        checks = [
-            ("lr", self.lr > 0, "> 0"),
+        raise_first_failed(self, [
+            *shared_checks(self),
             ("adam_eps", self.adam_eps > 0, "> 0"),
-            ("gamma", 0 <= self.gamma <= 1, "in [0, 1]"),
-            ("gae_lambda", 0 <= self.gae_lambda <= 1, "in [0, 1]"),
-            ("entropy_coef", self.entropy_coef >= 0, ">= 0"),
-            ("value_coef", self.value_coef >= 0, ">= 0"),
-            ("max_grad_norm", self.max_grad_norm > 0, "> 0"),
             ("clip_eps", self.clip_eps > 0, "> 0"),
             ("epochs", integer(self.epochs, 1), "an integer >= 1"),
             ("minibatch_size", integer(self.minibatch_size, 1), "an integer >= 1"),
@@ -80,10 +75,7 @@ class PPOConfig:
              f"a divisor of frames_per_env ({self.frames_per_env})"),
             ("minibatch_size", not integer(self.recurrence, 1) or self.minibatch_size % self.recurrence == 0,
              f"a multiple of recurrence ({self.recurrence})"),
-        ]
-        for name, ok, allowed in checks:
-            if not ok:  # NaN fails every comparison, so it is rejected too
-                raise ValueError(f"PPOConfig.{name} must be {allowed}, got {getattr(self, name)!r}")
+        ])
 
 
 def make_optimizer(params, cfg: PPOConfig) -> torch.optim.Optimizer:
