@@ -8,7 +8,6 @@ one version old, are corrected against the weights that acted, so V-trace is not
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
 import torch
@@ -153,7 +152,10 @@ def update(model: nn.Module, optimizer: torch.optim.Optimizer, rollout: Rollout,
 
     # Chunk c starts at step (c // B) * recurrence of env c % B.
     num_chunks, per_minibatch = (T // cfg.recurrence) * B, cfg.minibatch_size // cfg.recurrence
-    saved = ([p.detach().clone() for p in model.parameters()], copy.deepcopy(optimizer.state_dict()))
+    # Cloned tensor by tensor: a deepcopy of the optimizer's state_dict costs ten times more.
+    saved_params = [p.detach().clone() for p in model.parameters()]
+    saved_state = {p: {k: v.clone() if torch.is_tensor(v) else v for k, v in state.items()}
+                   for p, state in optimizer.state.items()}
     totals: dict[str, float] = {}
     steps = 0
     try:
@@ -186,9 +188,10 @@ def update(model: nn.Module, optimizer: torch.optim.Optimizer, rollout: Rollout,
     except RuntimeError:
         # Earlier minibatches have stepped: put everything back, so that a refused update changes nothing.
         with torch.no_grad():
-            for p, before in zip(model.parameters(), saved[0]):
+            for p, before in zip(model.parameters(), saved_params):
                 p.copy_(before)
-        optimizer.load_state_dict(saved[1])
+        optimizer.state.clear()
+        optimizer.state.update(saved_state)
         raise
     stats = {key: total / steps for key, total in totals.items()}
     stats["charts/entropy"] = -stats["losses/entropy"]
