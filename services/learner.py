@@ -31,6 +31,7 @@ METRIC_COLUMNS = (
     "version", "frames", "time", "charts/fps", "losses/policy", "losses/value", "losses/entropy",
     "losses/total", "charts/entropy", "charts/grad_norm", "charts/policy_lag", "charts/workers",
     "counts/dropped_stale", "counts/dropped_inbox", "counts/rejected", "counts/skipped_nonfinite", "counts/save_errors",
+    "charts/clip_frac", "charts/approx_kl",  # PPO only: empty under A2C
 )
 
 

@@ -2,6 +2,7 @@
 through the Trainer, the config and a real `tscl up`."""
 
 import copy
+import csv
 import json
 import math
 
@@ -332,6 +333,9 @@ def test_up_trains_with_ppo(procs, endpoint, tmp_path):
     assert [r["frames"] for r in rows] == [512 * (i + 1) for i in range(len(rows))]
     assert all(0 <= r["charts/clip_frac"] <= 1 and math.isfinite(r["charts/approx_kl"]) for r in rows)
     assert not any("charts/rho_mean" in r for r in rows)
+    with open(run_dir / "learner_metrics.csv", newline="") as f:
+        table = list(csv.DictReader(f))
+    assert [float(r["charts/approx_kl"]) for r in table] == [r["charts/approx_kl"] for r in rows]
     learner = json.loads((run_dir / "config.json").read_text())["learner"]
     assert learner["algo"] == "ppo" and learner["ppo"]["frames_per_env"] == 32
     assert "learner up (ppo, sync mode)" in (run_dir / "logs" / "learner.log").read_text()

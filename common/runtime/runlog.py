@@ -110,6 +110,7 @@ class RunLog:
         self.columns = columns
         self._faults = faults
         self._jsonl = LineFile(run_dir / f"{name}.jsonl")
+        self._rewrite_if_other_columns(run_dir / f"{name}.csv")
         self._csv = LineFile(run_dir / f"{name}.csv")
         self._pending: collections.deque[tuple[bytes, bytes]] = collections.deque(maxlen=ROWS_KEPT)
         # A kill between the JSONL and the CSV write leaves the CSV a row short: add it from the JSONL.
@@ -122,6 +123,20 @@ class RunLog:
         self._tb = None
         self._tb_every = tb_every
         self._tb_last = -float("inf")
+
+    def _rewrite_if_other_columns(self, path: Path) -> None:
+        """A CSV begun under other columns (an earlier version of the run's code) is written again from the
+        JSONL under these, beside it and then renamed over it, so that no row is lost or misaligned."""
+        if not path.exists():
+            return
+        with open(path, "rb") as f:
+            header = f.readline()
+        if header in (b"", _csv_line(list(self.columns))):
+            return
+        rows = whole_lines(self._jsonl.path.read_bytes())
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_bytes(_csv_line(list(self.columns)) + b"".join(self._csv_row(json.loads(r)) for r in rows))
+        os.replace(tmp, path)
 
     def _csv_row(self, row: dict) -> bytes:
         return _csv_line([row.get(c, "") for c in self.columns])
