@@ -12,6 +12,7 @@ from typing import Annotated, Optional
 import typer
 
 from common.runtime.cli import (
+    AlgoOpt,
     CliError,
     ConfigOpt,
     ConnectOpt,
@@ -64,6 +65,7 @@ def up(
     envs_per_worker: Annotated[Optional[int], typer.Option("--envs-per-worker", help="Environments per worker.")] = None,
     frames: Annotated[Optional[int], typer.Option("--frames", help="Frame budget; the run stops by itself there.")] = None,
     mode: ModeOpt = None,
+    algo: AlgoOpt = None,
     subtask: SubtaskOpt = None,
     run_dir: RunDirOpt = None,
     seed: SeedOpt = None,
@@ -91,7 +93,7 @@ def up(
             up=dict(run=run, listen=listen, workers=workers, envs_per_worker=envs_per_worker, frames=frames,
                     mode=mode, subtask=subtask, run_dir=as_str(run_dir), seed=seed, resume=resume, progress=progress,
                     eval_every=eval_every, eval_episodes=eval_episodes),
-            learner=dict(device=device), worker={},
+            learner=dict(device=device, algo=algo), worker={},
         )
         settings.check_curriculum_options(cur, cfgs["teacher"].curriculum.name if with_teacher else None)
         from common.env.subtasks import DEFAULT_GRID
@@ -136,6 +138,7 @@ def learner(
     connect: ConnectOpt = None,
     zenoh_config: ZenohConfigOpt = None,
     mode: ModeOpt = None,
+    algo: AlgoOpt = None,
     run_dir: RunDirOpt = None,
     frames: Annotated[Optional[int], typer.Option("--frames", help="Stop after this many frames (0: never).")] = None,
     resume: ResumeOpt = None,
@@ -146,8 +149,8 @@ def learner(
     """Run the learner alone: trains on trajectories from any worker, broadcasts weights."""
     with CliError():
         cfg = _configs(config, zenoh=_zenoh_client(connect, zenoh_config),
-                       learner=dict(run=run, mode=mode, run_dir=as_str(run_dir), max_frames=frames, resume=resume, seed=seed,
-                                    device=device))["learner"]
+                       learner=dict(run=run, mode=mode, algo=algo, run_dir=as_str(run_dir), max_frames=frames, resume=resume,
+                                    seed=seed, device=device))["learner"]
     from services import learner as learner_service
 
     with CliError():
