@@ -23,7 +23,10 @@ by system so that every system sees the same machine load; figures are medians o
   hold 200 episodes);
 - made / trained: frames the workers made (their logs' last count) over frames the learner
   trained on; what is above 1 was dropped (stale, full inbox) or still out at the end. 1 for
-  the single-process systems, which train every frame they make.
+  the single-process systems, which train every frame they make;
+- dropped: the share of the frames made that the learner dropped (its counts/dropped_stale and
+  counts/dropped_inbox rollouts, times a rollout's frames); the rest of the excess was still out
+  when the run stopped.
 Every process sets its torch threads: `threads` in ours, and in torch-ac's main process before
 it forks its env processes, which inherit it.
 """
@@ -131,6 +134,7 @@ class Result:
     peak_rss_mib: list[dict[str, list[float]]] = field(default_factory=list)
     """Per repeat: role -> peak RSS (MiB) of each process in that role."""
     made_per_trained: list[float] = field(default_factory=list)
+    dropped: list[float] = field(default_factory=list)
 
     @property
     def median_fps(self) -> float:
@@ -226,8 +230,9 @@ def _run_tree(cmd: list[str], what: str, timeout: float):
     return proc, out, time.monotonic() - start, peaks
 
 
-def _measure_up(cfg: BenchTrainConfig, mode: str, workers: int, envs: int, algo: str) -> tuple[float, float, float, dict, float]:
-    """(frames/s, wall s, success, peaks, made / trained) of one `tscl up` run."""
+def _measure_up(cfg: BenchTrainConfig, mode: str, workers: int, envs: int, algo: str,
+                ) -> tuple[float, float, float, dict, float, float]:
+    """(frames/s, wall s, success, peaks, made / trained, dropped share of made) of one `tscl up` run."""
     import csv
     import re
 
@@ -246,6 +251,9 @@ def _measure_up(cfg: BenchTrainConfig, mode: str, workers: int, envs: int, algo:
         success = json.loads((Path(run_dir) / run_folder.SUMMARY).read_text())["success"]
         made = sum(int(m) for i in range(workers) for m in re.findall(
             r"stopped after (\d+) frames", (Path(run_dir) / run_folder.LOGS / f"w{i}.log").read_text())[-1:])
+        learner = json.loads((Path(run_dir) / "config.json").read_text())["learner"]
+        rollout = envs * learner[algo]["frames_per_env"]
+        dropped = rollout * (int(last["counts/dropped_stale"]) + int(last["counts/dropped_inbox"]))
 
     spawned = [pid for pid, (ppid, _, _, c) in sorted(peaks.seen.items(), key=lambda kv: (kv[1][1], kv[0]))
                if ppid == proc.pid and "spawn_main" in c]  # learner first, then the workers
@@ -257,7 +265,7 @@ def _measure_up(cfg: BenchTrainConfig, mode: str, workers: int, envs: int, algo:
             return "learner" if pid == spawned[0] else "worker"
         return "other"  # multiprocessing's resource tracker
 
-    return fps, wall, success, peaks.by_role(role), made / int(last["frames"])
+    return fps, wall, success, peaks.by_role(role), made / int(last["frames"]), dropped / max(made, 1)
 
 
 def _measure_child(cfg: BenchTrainConfig, system: str) -> tuple[float, float, float, dict]:
@@ -368,9 +376,10 @@ def run(cfg: BenchTrainConfig, on_result=None) -> list[Result]:
     for repeat in range(cfg.repeats):
         for s in cfg.systems:
             up = _up_system(s, cfg.envs)
-            fps, wall, success, peaks, waste = _measure_up(cfg, *up) if up else (*_measure_child(cfg, s), 1.0)
+            fps, wall, success, peaks, waste, dropped = _measure_up(cfg, *up) if up else (*_measure_child(cfg, s), 1.0, 0.0)
             r = results[s]
             r.made_per_trained.append(waste)
+            r.dropped.append(dropped)
             r.fps.append(fps)
             r.wall_s.append(wall)
             r.success.append(success)
@@ -382,7 +391,7 @@ def run(cfg: BenchTrainConfig, on_result=None) -> list[Result]:
 
 def json_rows(results: list) -> list[dict]:
     return [{"system": r.system, "fps": r.fps, "median_fps": r.median_fps, "wall_s": r.wall_s, "success": r.success,
-             "peak_rss_mib": r.peak_rss_mib, "made_per_trained": r.made_per_trained} for r in results]
+             "peak_rss_mib": r.peak_rss_mib, "made_per_trained": r.made_per_trained, "dropped": r.dropped} for r in results]
 
 
 def tables(results: list, cfg: BenchTrainConfig, load: str) -> list:
@@ -403,7 +412,7 @@ def tables(results: list, cfg: BenchTrainConfig, load: str) -> list:
     speed = report.table(f"training on {cfg.subtask}, {cfg.frames:,} frames, median of {cfg.repeats} repeat(s), "
                          f"{cfg.threads} torch thread(s) per process; {load}",
                          ("system", "frames/s", "min..max", "vs torch-ac (same algo)", "vs local, same batch", "success",
-                          "made / trained", "wall s", "peak RSS sum (MiB)"))
+                          "made / trained", "dropped", "wall s", "peak RSS sum (MiB)"))
     memory = report.table("peak RSS per process (MiB, VmHWM; median over repeats)",
                           ("system", "process", "count", "peak RSS (MiB)"), left=("system", "process"))
     for r in results:
@@ -411,7 +420,8 @@ def tables(results: list, cfg: BenchTrainConfig, load: str) -> list:
         speed.add_row(r.system, f"{r.median_fps:,.0f}", f"{min(r.fps):,.0f}..{max(r.fps):,.0f}",
                       f"{r.median_fps / reference[_algo(r.system)[1]]:.2f}" if _algo(r.system)[1] in reference else "-",
                       vs_floor(r), f"{statistics.median(r.success):.0%}",
-                      f"{statistics.median(r.made_per_trained):.2f}", f"{statistics.median(r.wall_s):.0f}",
+                      f"{statistics.median(r.made_per_trained):.2f}", f"{statistics.median(r.dropped):.1%}",
+                      f"{statistics.median(r.wall_s):.0f}",
                       f"{sum(map(sum, peaks.values())):,.0f}")
         for role, ms in peaks.items():
             memory.add_row(r.system, role, str(len(ms)), " / ".join(f"{m:.0f}" for m in ms) if len(ms) <= 4

@@ -72,11 +72,12 @@ def test_each_up_system_is_compared_with_the_local_loop_at_its_batch_and_torch_a
 
     from lab.bench_train import BenchTrainConfig, Result, tables
 
-    def result(system, fps):
-        return Result(system, fps=[fps], wall_s=[1.0], success=[0.5], peak_rss_mib=[{"main": [100.0]}], made_per_trained=[1.0])
+    def result(system, fps, made=1.0, dropped=0.0):
+        return Result(system, fps=[fps], wall_s=[1.0], success=[0.5], peak_rss_mib=[{"main": [100.0]}],
+                      made_per_trained=[made], dropped=[dropped])
 
     cfg = BenchTrainConfig(systems=("up-sync-2x8", "local", "up-sync-2x8-ppo", "local-16-ppo", "torch-ac-ppo"))
-    results = [result("up-sync-2x8", 3000.0), result("local", 4000.0), result("up-sync-2x8-ppo", 4500.0),
+    results = [result("up-sync-2x8", 3000.0, made=1.08, dropped=0.031), result("local", 4000.0), result("up-sync-2x8-ppo", 4500.0),
                result("local-16-ppo", 5000.0), result("torch-ac-ppo", 1500.0)]
     console = Console(width=250, record=True)
     console.print(tables(results, cfg, "load")[0])
@@ -85,3 +86,4 @@ def test_each_up_system_is_compared_with_the_local_loop_at_its_batch_and_torch_a
     assert rows["up-sync-2x8"][2:4] == ["-", "0.75"]  # no torch-ac A2C here; 3000 / local's 4000 (16 envs = 2 x 8)
     assert rows["up-sync-2x8-ppo"][2:4] == ["3.00", "0.90"]  # vs torch-ac-ppo 1500, vs local-16-ppo 5000
     assert rows["local"][3] == "-"
+    assert rows["up-sync-2x8"][5:7] == ["1.08", "3.1%"]  # made / trained, and the dropped share of made
