@@ -114,6 +114,15 @@ class ExperimentConfig:
         return {"workers": self.workers, "envs_per_worker": self.envs_per_worker, "mode": self.mode,
                 "eval_episodes": self.eval_episodes, "config_sha256": config}
 
+    def learner_settings(self) -> dict:
+        """The student as every run's tscl up resolves it from --config: the algorithm, its table and
+        the model (a record for readers; config_sha256 is what tells runs apart)."""
+        from services import settings
+
+        learner = settings.configs(self.config, ("learner",))["learner"]
+        return json.loads(json.dumps({"algo": learner.algo, learner.algo: dataclasses.asdict(getattr(learner, learner.algo)),
+                                      "model": dataclasses.asdict(learner.model)}))
+
 
 def final_args(run_dir: Path, cfg: ExperimentConfig) -> list[str]:
     """The `tscl evaluate` command line of a run's final checkpoint."""
@@ -215,12 +224,12 @@ def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> dict[str, dic
     suite_dir.mkdir(parents=True, exist_ok=True)
     manifest_path = suite_dir / run_folder.SUITE
     runs = {}
-    options = cfg.run_options()
+    options, learner = cfg.run_options(), cfg.learner_settings()
     if manifest_path.exists():  # seeds added later keep the earlier runs in the manifest
         runs = {r["id"]: r for r in json.loads(manifest_path.read_text()).get("runs", [])}
     records = {}
     for spec in specs:
-        run = records[spec.id] = run_record(spec, options)
+        run = records[spec.id] = {**run_record(spec, options), "learner": learner}
         (suite_dir / spec.id).mkdir(exist_ok=True)
         spec_path = suite_dir / spec.id / run_folder.EXPERIMENT
         earlier = json.loads(spec_path.read_text()) if spec_path.exists() else {}
@@ -237,7 +246,7 @@ def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> dict[str, dic
     conds = conditions(cfg.suite, cfg.scale)
     manifest_path.write_text(json.dumps({
         "suite": cfg.suite, "scale": cfg.scale, "budget": specs[0].frames, "eval_every": specs[0].eval_every,
-        "target": "M3S3", "baseline": conds[0].name,
+        "target": "M3S3", "baseline": conds[0].name, "learner": learner,
         "conditions": [dataclasses.asdict(c) for c in conds],
         "runs": sorted(runs.values(), key=lambda r: (r["seed"], [c.name for c in conds].index(r["condition"]))),
     }, indent=1))

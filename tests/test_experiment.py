@@ -156,6 +156,19 @@ def test_manifest_lists_every_run_and_keeps_earlier_seeds(tmp_path):
     assert len(suite["runs"]) == 10 and suite["baseline"] == "baseline" and suite["budget"] == 5_000_000
     run = json.loads((tmp_path / "pacing" / "pace300K-s1" / "experiment.json").read_text())
     assert run["handover"] == 1_200_000 and run["curriculum"]["pacing"] == 300_000
+    assert run["learner"]["algo"] == suite["learner"]["algo"] == "a2c" and run["learner"]["a2c"]["lr"] == 1e-3
+
+
+def test_every_run_records_the_student_of_its_config(tmp_path):
+    config = tmp_path / "ppo.toml"
+    config.write_text('[learner]\nalgo = "ppo"\n\n[ppo]\nepochs = 2\n\n[model]\nfilm = true\n')
+    ex.write_manifest(ex.ExperimentConfig(suite="trajectory", out=str(tmp_path), seeds=1, config=str(config)),
+                      suites.plan("trajectory", seeds=1))
+    suite = json.loads((tmp_path / "trajectory" / "suite.json").read_text())
+    run = json.loads((tmp_path / "trajectory" / "baseline-s0" / "experiment.json").read_text())
+    for learner in (suite["learner"], run["learner"]):
+        assert learner["algo"] == "ppo" and learner["ppo"]["epochs"] == 2 and "a2c" not in learner
+        assert learner["model"]["film"] is True
 
 
 def _fake_finished(run_dir, record):
