@@ -59,6 +59,7 @@ def bench_learner(
     envs: Annotated[int, typer.Option(help="Environments per recorded rollout (a round's batch: workers x envs).")] = 16,
     frames_per_env: Annotated[int, typer.Option(help="Steps per environment in a recorded rollout.")] = 5,
     mode: Annotated[Optional[list[str]], typer.Option("--mode", help="sync, pipelined or async (repeatable; default all).")] = None,
+    algo: Annotated[str, typer.Option(help="The learner's algorithm: a2c or ppo (with its defaults).")] = "a2c",
 ) -> None:
     """The learner's maximum consumption rate, fed pre-recorded trajectories over zenoh (no workers)."""
     from lab import bench_learner as bench
@@ -66,7 +67,7 @@ def bench_learner(
 
     with CliError():
         cfg = bench.BenchLearnerConfig(subtask=subtask, frames=frames, repeats=repeats, envs=envs,
-                                       frames_per_env=frames_per_env, **({"modes": tuple(mode)} if mode else {}))
+                                       frames_per_env=frames_per_env, algo=algo, **({"modes": tuple(mode)} if mode else {}))
     load = report.Load()
     results = bench.run(cfg)
     report.show(bench.tables(results, cfg, load.text()))

@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from common.agent.training import ALGOS
 from common.runtime import run_folder
 from common.wire import messages, topics
 from common.wire.transport import ZenohOptions, free_endpoint, open_session, reliable_publisher
@@ -44,6 +45,8 @@ class BenchLearnerConfig:
     """Repeats per mode; figures are medians."""
     window: int = 4
     """Replays in flight ahead of the learner's version."""
+    algo: str = "a2c"
+    """The learner's algorithm, a2c or ppo (its defaults: PPO's epochs of minibatches over each batch)."""
 
     def __post_init__(self) -> None:
         from common.env.subtasks import DEFAULT_GRID
@@ -55,6 +58,8 @@ class BenchLearnerConfig:
         for m in self.modes:
             if m not in MODES:
                 raise ValueError(f"bench.modes must be among {', '.join(MODES)}, got {m!r}")
+        if self.algo not in ALGOS:
+            raise ValueError(f"bench.algo must be one of {', '.join(ALGOS)}, got {self.algo!r}")
 
 
 def record(cfg: BenchLearnerConfig) -> list[messages.Trajectory]:
@@ -94,7 +99,7 @@ def measure(cfg: BenchLearnerConfig, recorded: list[messages.Trajectory], mode: 
         pub = reliable_publisher(session, topics.trajectories(run, "replay"))
         learner = subprocess.Popen(
             [sys.executable, "-m", "cli", "learner", "--connect", endpoint, "--run", run, "--run-dir", tmp,
-             "--mode", mode, "--frames", str(cfg.frames)],
+             "--mode", mode, "--algo", cfg.algo, "--frames", str(cfg.frames)],
             cwd=Path(__file__).resolve().parents[1], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
             seq, sent_for = 0, -1
@@ -138,7 +143,7 @@ def run(cfg: BenchLearnerConfig) -> dict[str, dict[str, float]]:
 def tables(results: dict[str, dict[str, float]], cfg: BenchLearnerConfig, load: str):
     from lab import report
 
-    t = report.table(f"learner fed recorded {cfg.subtask} rollouts ({cfg.envs} envs x {cfg.frames_per_env} steps), "
+    t = report.table(f"{cfg.algo} learner fed recorded {cfg.subtask} rollouts ({cfg.envs} envs x {cfg.frames_per_env} steps), "
                      f"{cfg.frames:,} frames, median of {cfg.repeats}; {load}", ("mode", "frames/s", "updates/s", "seconds"),
                      left=())
     for mode, r in results.items():

@@ -18,6 +18,14 @@ def test_learner_consumes_replayed_rollouts_in_every_mode():
         assert results[mode]["updates"] == results[mode]["frames"] // 32
 
 
+def test_a_ppo_learner_is_fed_the_same_way():
+    cfg = BenchLearnerConfig(envs=4, frames_per_env=8, rollouts=2, frames=640, repeats=1, modes=("sync",), algo="ppo")
+    r = run(cfg)["sync"]
+    assert r["frames"] >= 640 and r["updates"] == r["frames"] // 32 and r["fps"] > 0
+
+
 def test_bad_settings_are_refused():
     with pytest.raises(ValueError, match="bench.modes"):
         BenchLearnerConfig(modes=("fast",))
+    with pytest.raises(ValueError, match="bench.algo must be one of a2c, ppo"):
+        BenchLearnerConfig(algo="sarsa")
