@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import time
 import tomllib
 from dataclasses import dataclass, fields, replace
@@ -200,6 +201,7 @@ def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds:
             config = out / "configs" / f"{s.name}.toml"
             config.write_text(dump_toml(s.tables))
             kept = out / FAILED_NAME / f"{s.name}-{parse_task(task)[0]}-s{seed}.log"
+            load_before = os.getloadavg()[0]  # the ranking is by wall clock: a reader sees whether the run had the machine
             try:
                 r = measure(replace(bench, config=str(config)), "up", task, seed, work_dir=out / WORK_NAME)
             except RuntimeError as exc:
@@ -210,7 +212,7 @@ def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds:
                     f"{str(exc).splitlines()[0]}; the end of its log in {kept}")
                 continue
             row = {"setting": s.name, "sha": s.sha, "measure": measure_key, "changes": changes[s.name],
-                   "commit": _commit(), **record(r)}
+                   "commit": _commit(), "load_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)], **record(r)}
             with open(out / RUNS_NAME, "a") as f:
                 f.write(json.dumps(row) + "\n")
             kept.unlink(missing_ok=True)  # an earlier failure of this run, now measured

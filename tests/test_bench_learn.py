@@ -75,6 +75,7 @@ def test_sweep_resumes_and_measures_a_changed_setting_again(tmp_path):
     records = sweep.done_runs(out)
     assert [r["setting"] for r in records] == ["small", "adam"]
     assert records[1]["changes"] == {"a2c": {"optimizer": "adam"}}
+    assert all(len(r["load_1min"]) == 2 and min(r["load_1min"]) >= 0 for r in records)  # at each run's start and end
     assert (out / "table.md").read_text().count("| M1S1 |") == 2 and (out / "sweep.png").stat().st_size > 0
     curves = (out / "curves.md").read_text()
     assert "| small | 1 |" in curves and "| adam | 1 |" in curves and (out / "curves.png").stat().st_size > 0
