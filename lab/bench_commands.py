@@ -108,6 +108,7 @@ def bench_train(
     torch_ac_procs: Annotated[int, typer.Option(help="torch-ac's env processes.")] = 16,
     threads: Annotated[int, typer.Option(help="torch threads of every training and acting process.")] = 1,
     json_out: Annotated[bool, typer.Option("--json", help="Print one JSON line per system instead of a table.")] = False,
+    out: Annotated[Optional[Path], typer.Option("--out", help="Also append one JSON line per system (with the load) to this file.")] = None,
 ) -> None:
     """Training frames/s and peak RSS: tscl up (sync/async, 1 and 2 workers), the local reference and torch-ac."""
     from lab import bench_train as bench
@@ -116,8 +117,14 @@ def bench_train(
     with CliError():
         cfg = bench.BenchTrainConfig(subtask=subtask, frames=frames, repeats=repeats, envs=envs, threads=threads,
                                      torch_ac_procs=torch_ac_procs, systems=tuple(system or bench.default_systems()))
+        if out is not None:  # opened now: a path it cannot append to fails before the first run, not after it
+            open(out, "a").close()
     load = report.Load()
     results = bench.run(cfg, on_result=lambda s, r, fps: typer.echo(f"{s} repeat {r + 1}: {fps:,.0f} frames/s", err=True))
+    if out is not None:
+        with open(out, "a") as f:
+            f.write(report.json_lines({**row, "frames": frames, "subtask": subtask, "load": load.text()}
+                                      for row in bench.json_rows(results)) + "\n")
     if json_out:
         typer.echo(report.json_lines(bench.json_rows(results)))
     else:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 
 import numpy as np
 import pytest
@@ -20,9 +21,9 @@ HAS_TORCH_AC = importlib.util.find_spec("torch_ac") is not None
 
 @pytest.mark.integration
 @pytest.mark.timeout(300)
-def test_bench_train_prints_the_table():
+def test_bench_train_prints_the_table(tmp_path):
     systems = ["up-sync-1", "up-unbounded-2", "local", "local-ppo"] + (["torch-ac"] if HAS_TORCH_AC else [])
-    args = ["bench", "train", "--frames", "400", "--repeats", "1"]
+    args = ["bench", "train", "--frames", "400", "--repeats", "1", "--out", str(tmp_path / "t.jsonl")]
     for s in systems:
         args += ["--system", s]
     result = CliRunner().invoke(app, args)
@@ -32,6 +33,9 @@ def test_bench_train_prints_the_table():
     assert "frames/s" in result.output and "peak RSS" in result.output and "load average" in result.output
     assert "learner" in result.output and "worker" in result.output  # per-process peaks of tscl up
     assert "made" in result.output  # the made / trained column (its header may wrap)
+    rows = [json.loads(line) for line in (tmp_path / "t.jsonl").read_text().splitlines()]
+    assert [r["system"] for r in rows] == systems and all(r["fps"][0] > 0 and "load average" in r["load"] for r in rows)
+    assert all(0 <= r["dropped"][0] < 1 for r in rows)
     if HAS_TORCH_AC:
         assert "1.00" in result.output  # torch-ac's own ratio
 

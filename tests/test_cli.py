@@ -70,6 +70,7 @@ def run(args, tmp_path=None, toml=None):
         (["experiment", "trajectory"], "[learner]\nseed = 3\n", "learner.seed is set by tscl up from [up] seed"),
         (["bench", "learn"], "[a2c]\nlrr = 1\n", "learner.a2c.lrr is not a known setting"),
         (["bench", "learn", "--out", "/nonexistent/runs.jsonl"], None, "No such file or directory: '/nonexistent/runs.jsonl'"),
+        (["bench", "train", "--out", "/nonexistent/t.jsonl"], None, "No such file or directory: '/nonexistent/t.jsonl'"),
         (["env", "demo", "--grid", "."], None, "grid file .: Is a directory"),
         (["worker", "--connect", "tcp/1.2.3.4:99999"], None, "endpoint 'tcp/1.2.3.4:99999' must end in HOST:PORT with a port in 1..65535"),
         (["worker", "--connect", "tcp/"], None, "endpoint 'tcp/' is not of the form PROTOCOL/ADDRESS"),
