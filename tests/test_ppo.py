@@ -153,6 +153,34 @@ def test_each_epoch_trains_on_every_sample_once(monkeypatch, use_memory, recurre
                 assert any(np.array_equal(chunk.numpy(), rollout.logp[:, env]) for env in range(4))
 
 
+
+@pytest.mark.parametrize("use_memory", [False, True])
+def test_the_first_epoch_starts_at_ratio_one_on_on_policy_data(monkeypatch, use_memory):
+    # Old log-probs that the model itself gives (as a worker's, on-policy): the first minibatch,
+    # before any step, has pi / pi_old = 1 everywhere; the second epoch, after one, does not.
+    import common.rl.ppo as ppo
+
+    ratios = []
+
+    def spy(dist, values, actions, old_logp, *rest):
+        ratios.append(torch.exp(dist.log_prob(actions) - old_logp).detach())
+        return real(dist, values, actions, old_logp, *rest)
+
+    real = ppo.ppo_loss
+    monkeypatch.setattr(ppo, "ppo_loss", spy)
+    model = make_model(use_memory=use_memory, memory_size=16)
+    rollout = memory_rollout() if use_memory else make_rollout(T=5, B=4)
+    rollout.actions = np.random.default_rng(1).integers(0, 5, (5, 4)).astype(np.uint8)
+    with torch.no_grad():
+        dist, _, _, _ = evaluate(model, rollout)
+        rollout.logp = dist.log_prob(torch.from_numpy(rollout.actions).long()).numpy().astype(np.float32)
+    cfg = PPOConfig(frames_per_env=5, recurrence=5 if use_memory else 1, minibatch_size=20, epochs=2)
+    stats = update(model, make_optimizer(model.parameters(), cfg), rollout, cfg)
+    assert len(ratios) == 2  # one minibatch of all 20 samples per epoch
+    torch.testing.assert_close(ratios[0], torch.ones_like(ratios[0]), rtol=0, atol=1e-5)
+    assert not torch.allclose(ratios[1], torch.ones_like(ratios[1]), rtol=0, atol=1e-5)
+    assert stats["charts/clip_frac"] < 1
+
 def memory_rollout(seed=0):
     rollout = make_rollout(T=5, B=4, reward=1.0, seed=seed)  # env 0 ends an episode after step 2
     rollout.memory = np.random.default_rng(seed).normal(size=(4, 32)).astype(np.float32)
