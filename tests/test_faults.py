@@ -49,9 +49,12 @@ def test_router_restart_is_survived(procs, endpoint, tmp_path):
     assert learner.poll() is None and all(w.poll() is None for w in workers)
 
 
-def test_stalled_learner_does_not_kill_the_run(procs, endpoint, tmp_path):
+@pytest.mark.parametrize("credits", [0, -1])  # the default (the lag cap, 4), and none
+def test_stalled_learner_does_not_kill_the_run(procs, endpoint, tmp_path, credits):
     run_dir = tmp_path / "run"
-    learner, workers = start_system(procs, endpoint, run_dir, mode="async")
+    config = tmp_path / "learner.toml"
+    config.write_text(f"[learner]\ncredits = {credits}\n")
+    learner, workers = start_system(procs, endpoint, run_dir, mode="async", extra=("--config", str(config)))
     wait_for(lambda: last_frames(run_dir) >= 1000, 90, what="training")
     import os
 
@@ -62,8 +65,10 @@ def test_stalled_learner_does_not_kill_the_run(procs, endpoint, tmp_path):
     wait_for(lambda: last_frames(run_dir) > resumed + 2000, 90, what="training after SIGCONT")
     assert learner.poll() is None and all(w.poll() is None for w in workers)
     last = metrics(run_dir)[-1]
-    # what piled up while it was stopped is dropped as too old or from the inbox, and counted
-    assert last["counts/dropped_stale"] + last["counts/dropped_inbox"] > 0
+    if credits == -1:  # what piled up while it was stopped is dropped as too old or from the inbox, and counted
+        assert last["counts/dropped_stale"] + last["counts/dropped_inbox"] > 0
+    else:  # the workers waited for credits: no more than the 4 granted were in flight, and the inbox never filled
+        assert last["counts/dropped_inbox"] == 0 and last["counts/dropped_stale"] <= 4
 
 
 def test_up_restarts_a_crashed_worker(procs, endpoint, tmp_path):
