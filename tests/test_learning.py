@@ -37,10 +37,12 @@ def random_policy_success(episodes: int) -> float:
     return evaluate(Uniform(), "M1S1", episodes)["success_rate"]
 
 
-def test_trained_policy_beats_random_on_unseen_seeds(procs, endpoint, tmp_path):
+# PPO learns more per frame early on M1S1 (about 40% training success at 60K frames, against A2C's 24%).
+@pytest.mark.parametrize("algo, mode, frames", [("a2c", "sync", 200_000), ("ppo", "sync", 100_000), ("ppo", "pipelined", 100_000)])
+def test_trained_policy_beats_random_on_unseen_seeds(procs, endpoint, tmp_path, algo, mode, frames):
     run_dir = tmp_path / "run"
-    up = procs.start("up", "--listen", endpoint, "--run-dir", str(run_dir), "--subtask", "M1S1", "--frames", "200000",
-                     "--workers", "2", "--envs-per-worker", "16", "--no-progress", name="up")
+    up = procs.start("up", "--listen", endpoint, "--run-dir", str(run_dir), "--subtask", "M1S1", "--frames", str(frames),
+                     "--workers", "2", "--envs-per-worker", "16", "--algo", algo, "--mode", mode, "--no-progress", name="up")
     assert up.wait(360) == 0, procs.log(up)
     out = subprocess.run([sys.executable, "-m", "cli", "evaluate", str(run_dir / "checkpoint.pt"), "--subtask", "M1S1",
                           "--episodes", str(EPISODES), "--json"], cwd=ROOT, capture_output=True, text=True, timeout=240)
@@ -48,7 +50,7 @@ def test_trained_policy_beats_random_on_unseen_seeds(procs, endpoint, tmp_path):
     results = json.loads(out.stdout)["results"]["M1S1"]
     random_success = random_policy_success(EPISODES)
     trained = results["sample"]["success_rate"]
-    print(f"M1S1 after 200K frames: sampled {trained:.1%}, greedy {results['greedy']['success_rate']:.1%}, "
+    print(f"{algo} {mode}, M1S1 after {frames:,} frames: sampled {trained:.1%}, greedy {results['greedy']['success_rate']:.1%}, "
           f"random {random_success:.1%} ({EPISODES} held-out seeds each)")
     # Two-proportion z-test, one-sided at p < 0.001 (z > 3.1): clearly, not by luck.
     pooled = (trained + random_success) / 2
