@@ -111,6 +111,8 @@ class Run:
     """Wall-clock seconds from the start of training to its last snapshot."""
     cpu_s: float = 0.0
     """CPU seconds of the training process tree, evaluation excluded."""
+    algo: str = ""
+    """The algorithm that trained: tscl up's as its config.json recorded it, torch-ac's by the system's name."""
 
     @property
     def fps(self) -> float:
@@ -185,12 +187,13 @@ def _torch_ac_child() -> None:
     train_torch_ac(subtask=subtask, frames=frames, procs=procs, seed=seed, algo=algo, on_update=on_update)
 
 
-def _up_config(cfg: BenchLearnConfig, folder: Path, algo: str) -> Path:
-    """The user's config with the learner keeping snapshots every eval_every frames, training with `algo`."""
+def _up_config(cfg: BenchLearnConfig, folder: Path, algo: str | None) -> Path:
+    """The user's config with the learner keeping snapshots every eval_every frames, and training with
+    `algo` if given (else the config's algorithm: a sweep's settings choose theirs)."""
     from common.runtime.config import dump_toml, load_toml
 
     data = load_toml(cfg.config)
-    data["learner"] = {**data.get("learner", {}), "snapshot_every": cfg.eval_every, "algo": algo}
+    data["learner"] = {**data.get("learner", {}), "snapshot_every": cfg.eval_every, **({"algo": algo} if algo else {})}
     path = folder / "up.toml"
     path.write_text(dump_toml(data))
     return path
@@ -214,7 +217,7 @@ def measure(cfg: BenchLearnConfig, system: str, task: str, seed: int, log=None, 
         config = ""  # torch-ac's runs train the default model
         algo = "ppo" if system.endswith("-ppo") else "a2c"
         if system.startswith("up"):
-            config = str(_up_config(cfg, folder, algo))
+            config = str(_up_config(cfg, folder, algo if system == "up-ppo" else None))
             cmd = [sys.executable, "-m", "cli", "up", "--no-progress", "--run", "bench", "--run-dir", str(folder),
                    "--listen", free_endpoint(), "--frames", str(cfg.max_frames), "--subtask", subtask,
                    "--seed", str(seed), "--config", config]
@@ -260,6 +263,7 @@ def measure(cfg: BenchLearnConfig, system: str, task: str, seed: int, log=None, 
         run.frames = max((f for f, _, _ in run.evals), default=0)
         run.seconds = max((s for _, s, _ in run.evals), default=0.0)
         run.cpu_s = rusage.ru_utime + rusage.ru_stime
+        run.algo = json.loads((folder / "config.json").read_text())["learner"]["algo"] if config else algo
     if log is not None:
         log(run)
     return run

@@ -47,6 +47,21 @@ def test_a_run_stops_once_every_threshold_is_passed(system, update):
     assert 0 < seconds <= run.seconds
     assert run.frames < cfg.max_frames, "the run went on to its budget instead of stopping"
     assert run.cpu_s > 0 and run.fps > 0
+    assert run.algo == ("ppo" if system.endswith("ppo") else "a2c")
+
+
+def test_tscl_ups_config_keeps_the_files_algorithm_unless_the_system_names_one(tmp_path):
+    from common.runtime.config import load_toml
+    from lab.bench_learn import _up_config
+
+    config = tmp_path / "setting.toml"
+    config.write_text('[learner]\nalgo = "ppo"\n\n[ppo]\nepochs = 2\n')  # a PPO sweep's setting, measured as "up"
+    cfg = BenchLearnConfig(eval_every=2000, config=str(config))
+    written = load_toml(_up_config(cfg, tmp_path, None))
+    assert written["learner"] == {"algo": "ppo", "snapshot_every": 2000} and written["ppo"] == {"epochs": 2}
+    config.write_text("")
+    assert load_toml(_up_config(cfg, tmp_path, "ppo"))["learner"]["algo"] == "ppo"  # up-ppo
+    assert "algo" not in load_toml(_up_config(cfg, tmp_path, None))["learner"]  # up: tscl up's default, a2c
 
 
 @pytest.mark.integration
@@ -75,6 +90,7 @@ def test_sweep_resumes_and_measures_a_changed_setting_again(tmp_path):
     records = sweep.done_runs(out)
     assert [r["setting"] for r in records] == ["small", "adam"]
     assert records[1]["changes"] == {"a2c": {"optimizer": "adam"}}
+    assert [r["algo"] for r in records] == ["a2c", "a2c"]
     assert all(len(r["load_1min"]) == 2 and min(r["load_1min"]) >= 0 for r in records)  # at each run's start and end
     assert (out / "table.md").read_text().count("| M1S1 |") == 2 and (out / "sweep.png").stat().st_size > 0
     curves = (out / "curves.md").read_text()
