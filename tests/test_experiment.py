@@ -329,19 +329,19 @@ def test_a_run_stopped_then_killed_mid_way_ends_like_an_uncut_one(procs, tmp_pat
     # Stopped once with SIGTERM (tscl up checkpoints), then killed: a session's end kills every
     # process at once, so SIGKILL to the whole tree (experiment, tscl up, router, learner,
     # workers, teacher, evaluator); each time the same command again.
-    args = ["trajectory", "--scale", "0.004", "--seeds", "1", "--workers", "1", "--envs-per-worker", "4",
+    args = ["trajectory", "--scale", "0.002", "--seeds", "1", "--workers", "1", "--envs-per-worker", "4",
             "--eval-episodes", "2", "--final-episodes", "2", "--only", "A", "--no-plot"]
     uncut = procs.start("experiment", *args, "--out", str(tmp_path / "uncut"), name="uncut")
     run = tmp_path / "cut" / "trajectory" / "A-s0"
     p = procs.start("experiment", *args, "--out", str(tmp_path / "cut"), name="first")
-    for frames, sig in ((4000, signal.SIGTERM), (12_000, signal.SIGKILL)):
+    for frames, sig in ((2000, signal.SIGTERM), (6000, signal.SIGKILL)):
         wait_for(lambda: run_state.frames_so_far(run) >= frames or p.poll() is not None, 150, what="some training")
         assert p.poll() is None, procs.log(p)
         if sig == signal.SIGTERM:
             assert procs.stop(p, sig, timeout=90) == 1 and "interrupted" in procs.log(p), procs.log(p)
         else:
             procs.stop(p, sig)
-        assert (run / "checkpoint.pt").exists() and not run_state.finished(run, 20_000)
+        assert (run / "checkpoint.pt").exists() and not run_state.finished(run, 10_000)
         p = procs.start("experiment", *args, "--out", str(tmp_path / "cut"), name=f"after-{sig.name}")
     assert p.wait(200) == 0, procs.log(p)
     assert uncut.wait(60) == 0, procs.log(uncut)
@@ -350,20 +350,20 @@ def test_a_run_stopped_then_killed_mid_way_ends_like_an_uncut_one(procs, tmp_pat
     ref = tmp_path / "uncut" / "trajectory" / "A-s0"
 
     def eval_points(run_dir):
-        # Each mark (every 1,000 frames) is evaluated on the first weights at or past it that the
+        # Each mark (every 500 frames) is evaluated on the first weights at or past it that the
         # evaluator sees, which may be a round late in either run: compare the marks.
-        return [int(r.split(",")[0]) // 1000 for r in (run_dir / "eval.csv").read_text().splitlines()[1:]]
+        return [int(r.split(",")[0]) // 500 for r in (run_dir / "eval.csv").read_text().splitlines()[1:]]
 
     def summary(run_dir):
         return json.loads((run_dir / "summary.json").read_text())
 
     assert eval_points(run) == eval_points(ref) == list(range(21)), (eval_points(run), eval_points(ref))
-    assert summary(run)["frames"] == summary(ref)["frames"] >= 20_000
+    assert summary(run)["frames"] == summary(ref)["frames"] >= 10_000
     assert json.loads((run / run_folder.FINAL_EVAL).read_text())["frames"] == summary(ref)["frames"]
     # The curriculum after the kill is the one of the uncut run: the same subtask at every frame.
     decisions = [json.loads(line) for line in (run / "teacher_decisions.jsonl").read_text().splitlines()]
-    a = ["M1S1", "M2S1", "M3S1", "M3S2", "M3S3"]  # 2,000 frames each, then the target
-    assert decisions and all(d["subtask"] == a[min(d["frames"] // 2000, 4)] for d in decisions), decisions
+    a = ["M1S1", "M2S1", "M3S1", "M3S2", "M3S3"]  # 1,000 frames each, then the target
+    assert decisions and all(d["subtask"] == a[min(d["frames"] // 1000, 4)] for d in decisions), decisions
 
 
 @pytest.mark.integration
