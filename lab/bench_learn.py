@@ -215,15 +215,15 @@ def measure(cfg: BenchLearnConfig, system: str, task: str, seed: int, log=None, 
         snaps = folder / run_folder.SNAPSHOTS
         snaps.mkdir()
         config = ""  # torch-ac's runs train the default model
-        algo = "ppo" if system.endswith("-ppo") else "a2c"
+        named = "ppo" if system.endswith("-ppo") else None  # up: the config's algorithm; torch-ac: a2c
         if system.startswith("up"):
-            config = str(_up_config(cfg, folder, algo if system == "up-ppo" else None))
+            config = str(_up_config(cfg, folder, named))
             cmd = [sys.executable, "-m", "cli", "up", "--no-progress", "--run", "bench", "--run-dir", str(folder),
                    "--listen", free_endpoint(), "--frames", str(cfg.max_frames), "--subtask", subtask,
                    "--seed", str(seed), "--config", config]
         else:
             cmd = [sys.executable, "-c", "import lab.bench_learn as b; b._torch_ac_child()", str(snaps), subtask,
-                   str(seed), str(cfg.max_frames), str(cfg.eval_every), str(cfg.torch_ac_procs), algo]
+                   str(seed), str(cfg.max_frames), str(cfg.eval_every), str(cfg.torch_ac_procs), named or "a2c"]
         out = open(folder / "train.log", "w")
         t0 = time.time()
         # Both stop if this process is killed (the evaluator watches its parent): a training left
@@ -263,7 +263,7 @@ def measure(cfg: BenchLearnConfig, system: str, task: str, seed: int, log=None, 
         run.frames = max((f for f, _, _ in run.evals), default=0)
         run.seconds = max((s for _, s, _ in run.evals), default=0.0)
         run.cpu_s = rusage.ru_utime + rusage.ru_stime
-        run.algo = json.loads((folder / "config.json").read_text())["learner"]["algo"] if config else algo
+        run.algo = json.loads((folder / run_folder.CONFIG).read_text())["learner"]["algo"] if config else named or "a2c"
     if log is not None:
         log(run)
     return run

@@ -251,7 +251,7 @@ def _measure_up(cfg: BenchTrainConfig, mode: str, workers: int, envs: int, algo:
         success = json.loads((Path(run_dir) / run_folder.SUMMARY).read_text())["success"]
         made = sum(int(m) for i in range(workers) for m in re.findall(
             r"stopped after (\d+) frames", (Path(run_dir) / run_folder.LOGS / f"w{i}.log").read_text())[-1:])
-        learner = json.loads((Path(run_dir) / "config.json").read_text())["learner"]
+        learner = json.loads((Path(run_dir) / run_folder.CONFIG).read_text())["learner"]
         rollout = envs * learner[algo]["frames_per_env"]
         dropped = rollout * (int(last["counts/dropped_stale"]) + int(last["counts/dropped_inbox"]))
 

@@ -204,7 +204,6 @@ def test_run_log_reopened_after_a_kill_between_its_two_files(tmp_path, caplog):
     assert (tmp_path / "m.csv").read_text() == "version,frames\n1,10\n2,20\n3,30\n"
 
 
-
 def test_run_log_resumed_under_more_columns_writes_its_csv_again_from_the_jsonl(tmp_path, caplog):
     (tmp_path / "m.jsonl").write_text('{"version": 1, "frames": 10, "kl": 0.5}\n{"version": 2, "frames": 20}\n')
     (tmp_path / "m.csv").write_text("version,frames\n1,10\n2,20\n")  # written by a version without "kl"
@@ -213,6 +212,7 @@ def test_run_log_resumed_under_more_columns_writes_its_csv_again_from_the_jsonl(
     rl.close()
     assert (tmp_path / "m.csv").read_text() == "version,frames,kl\n1,10,0.5\n2,20,\n3,30,0.25\n"
     assert not list(tmp_path.glob("*.tmp"))
+
 
 # --- the journal: state file and decisions log ------------------------------------------------
 
