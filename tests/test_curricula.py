@@ -33,8 +33,8 @@ def make(**kw):
     return make_curriculum(CurriculumConfig(**kw), subtasks=IDS, target="M3S3", trajectories=TRAJ)
 
 
-def ep(subtask: str, ret: float, worker: str = "w0") -> EpisodeResult:
-    return EpisodeResult(worker=worker, subtask=subtask, ret=ret, success=ret > 0, length=10, frames=0)
+def ep(subtask: str, ret: float, worker: str = "w0", frames: int = 0) -> EpisodeResult:
+    return EpisodeResult(worker=worker, subtask=subtask, ret=ret, success=ret > 0, length=10, frames=frames)
 
 
 # --- online (Matiisen alg. 1) --------------------------------------------------------------
@@ -89,6 +89,27 @@ def test_window_slope_is_least_squares_over_teacher_steps():
     for r in (r2, r3, r4):
         expect = 0.1 * r + 0.9 * expect
     assert q["M1S1"] == pytest.approx(expect)
+
+
+def test_window_over_frames_is_the_slope_of_the_returns_in_the_last_window_frames():
+    # Matiisen et al.'s Minecraft teacher: the episodes that ended within window_frames of the latest,
+    # against their frames; with alpha 1, Q is the slope itself.
+    c = make(name="window", window_frames=1000, alpha=1.0)
+    seq = [(100, 0.1), (400, 0.3), (400, 0.2), (900, 0.5), (1500, 0.4), (3000, 0.9)]
+    rewards = [c.update(ep("M1S1", x, frames=f)) for f, x in seq]
+
+    def slope(points):
+        return np.polyfit(*zip(*points), 1)[0]
+
+    assert rewards[0] is None  # one return has no slope
+    assert rewards[1] == pytest.approx(slope(seq[:2])) and rewards[2] == pytest.approx(slope(seq[:3]))
+    assert rewards[3] == pytest.approx(slope(seq[:4]))  # all four ended after 900 - 1000
+    assert rewards[4] == pytest.approx(slope(seq[3:5]))  # (500, 1500]: 900 and 1500
+    assert rewards[5] == pytest.approx(slope(seq[4:6]))  # alone in (2000, 3000]: the one before is kept
+    assert c.next("w0", 0).q["M1S1"] == pytest.approx(rewards[5])
+    same = make(name="window", window_frames=1000)
+    assert same.update(ep("M1S1", 0.1, frames=200)) is None and same.update(ep("M1S1", 0.5, frames=200)) is None
+    assert same.update(ep("M1S1", 0.4, frames=300)) == pytest.approx(slope([(200, 0.1), (200, 0.5), (300, 0.4)]))
 
 
 @settings(max_examples=50, deadline=None)
@@ -239,6 +260,8 @@ def test_episodes_outside_the_subset_teach_nothing():
         ("epsilon", 1.1),
         ("use_abs", 1),
         ("window", 1),
+        ("window_frames", 0),
+        ("window_frames", 1.5),
         ("episodes_per_decision", 0),
         ("teacher_frames", -1),
         ("teacher_frames", True),
@@ -286,14 +309,16 @@ def _drive(c, rng: np.random.Generator, n: int, frames0: int = 0) -> list:
         w = f"w{i % 2}"
         d = c.next(w, frames0 + 7_919 * i)
         out.append(d)
-        c.update(ep(d.subtask, float(IDS.index(d.subtask)) / 9 + float(rng.normal(0, 0.1)), w))
+        c.update(ep(d.subtask, float(IDS.index(d.subtask)) / 9 + float(rng.normal(0, 0.1)), w, frames0 + 7_919 * i))
     return out
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name, extra", [(n, {}) for n in NAMES]
+                         + [("window", {"window_frames": 20_000, "epsilon": 0.1, "use_abs": True, "alpha": 1.0})],
+                         ids=[*NAMES, "window_frames"])
 @pytest.mark.parametrize("codec", ["msgpack", "json"])
-def test_state_round_trip_continues_identically(name, codec):
-    kw = dict(name=name, ordering="random", pacing=50_000, window=3, tau=0.05, teacher_frames=600_000, seed=7)
+def test_state_round_trip_continues_identically(name, extra, codec):
+    kw = dict(name=name, ordering="random", pacing=50_000, window=3, tau=0.05, teacher_frames=600_000, seed=7, **extra)
     a = make(**kw)
     _drive(a, np.random.default_rng(0), 40)
     blob = a.state_dict()

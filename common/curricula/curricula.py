@@ -97,6 +97,10 @@ class CurriculumConfig:
     """Select on |Q| (sampling: on |sampled reward|) to revisit forgotten subtasks. Default False (Matiisen et al.'s code)."""
     window: int = 10
     """N: returns kept per subtask (window), rewards kept (sampling), episodes per slope (naive); >= 2. Default 10 (Matiisen et al.)."""
+    window_frames: int | None = None
+    """Window: instead of the last N returns against teacher steps, the returns of the subtask's episodes that
+    ended within this many learner frames of its latest one (and the one before if only one did), against
+    those frames (>= 1). Default None. Matiisen et al.'s Minecraft code takes the last 10,000 timesteps."""
     episodes_per_decision: int = 1
     """Episodes a worker runs per decision (>= 1); naive asks for `window` instead (Matiisen alg. 2).
     Default 1: Matiisen et al.'s Minecraft teacher picks a task after every episode."""
@@ -125,6 +129,8 @@ class CurriculumConfig:
                "epsilon", "None or a number in [0, 1]", self.epsilon)
         _check(isinstance(self.use_abs, bool), "use_abs", "true or false", self.use_abs)
         _check(_is_int(self.window) and self.window >= 2, "window", "an integer >= 2", self.window)
+        _check(self.window_frames is None or (_is_int(self.window_frames) and self.window_frames >= 1),
+               "window_frames", "None or an integer >= 1 (frames)", self.window_frames)
         _check(_is_int(self.episodes_per_decision) and self.episodes_per_decision >= 1,
                "episodes_per_decision", "an integer >= 1", self.episodes_per_decision)
         _check(self.teacher_frames is None or (_is_int(self.teacher_frames) and self.teacher_frames >= 0),
@@ -201,7 +207,7 @@ class _Base(Curriculum):
         self._step += 1
         # Episodes outside the choice set (e.g. the target after a handover, for a teacher
         # over a subset) still count as teacher steps but teach nothing.
-        reward = self._learn(result.subtask, float(result.ret)) if result.subtask in self.arms else None
+        reward = self._learn(result.subtask, float(result.ret), result.frames) if result.subtask in self.arms else None
         self._last_reward[result.worker] = reward
         return reward
 
@@ -245,7 +251,7 @@ class _Base(Curriculum):
         return self.cfg.episodes_per_decision
 
     # Hooks; the defaults suit curricula that learn nothing.
-    def _learn(self, subtask: str, ret: float) -> float | None:
+    def _learn(self, subtask: str, ret: float, frames: int) -> float | None:
         return None
 
     def _values(self) -> dict[str, float]:
@@ -304,8 +310,8 @@ class _QCurriculum(_Base):
         super().__init__(cfg, subtasks=subtasks, target=target, arms=arms)
         self._q = {s: 0.0 for s in self.arms}
 
-    def _learn(self, subtask, ret):
-        r = self._reward(subtask, ret)
+    def _learn(self, subtask, ret, frames):
+        r = self._reward(subtask, ret, frames)
         if r is not None:
             self._q[subtask] = bandits.ema_update(self._q[subtask], r, self.cfg.alpha)
         return r
@@ -327,7 +333,7 @@ class _QCurriculum(_Base):
         self._load_reward_state(d)
 
     @abstractmethod
-    def _reward(self, subtask: str, ret: float) -> float | None: ...
+    def _reward(self, subtask: str, ret: float, frames: int) -> float | None: ...
 
     @abstractmethod
     def _reward_state(self) -> dict: ...
@@ -348,7 +354,7 @@ class OnlineCurriculum(_QCurriculum):
         super().__init__(cfg, subtasks=subtasks, target=target, arms=arms)
         self._prev: dict[str, float] = {}
 
-    def _reward(self, subtask, ret):
+    def _reward(self, subtask, ret, frames):
         r = bandits.online_reward(ret, self._prev.get(subtask, 0.0))
         self._prev[subtask] = ret
         return r
@@ -361,22 +367,28 @@ class OnlineCurriculum(_QCurriculum):
 
 
 class WindowCurriculum(_QCurriculum):
-    """Matiisen alg. 3: r_t = slope of the subtask's last N returns against their teacher steps.
+    """Matiisen alg. 3: r_t = slope of the subtask's last N returns against their teacher steps;
+    with `window_frames`, of its returns in that many learner frames, against the frames.
 
-    With a single return there is no slope: the update returns None and Q stays as it is.
+    Without two distinct times there is no slope: the update returns None and Q stays as it is.
     """
 
     def __init__(self, cfg, *, subtasks, target, arms):
         super().__init__(cfg, subtasks=subtasks, target=target, arms=arms)
-        self._hist: dict[str, list[list[float]]] = {s: [] for s in self.arms}  # [[step, return], ...]
+        self._hist: dict[str, list[list[float]]] = {s: [] for s in self.arms}  # [[time, return], ...]
 
-    def _reward(self, subtask, ret):
+    def _reward(self, subtask, ret, frames):
         h = self._hist[subtask]
-        h.append([self._step, ret])
-        del h[: -self.cfg.window]
-        if len(h) < 2:
-            return None
+        if self.cfg.window_frames is None:
+            h.append([self._step, ret])
+            del h[: -self.cfg.window]
+        else:
+            h.append([frames, ret])
+            first = next(i for i, (t, _) in enumerate(h) if t > frames - self.cfg.window_frames)
+            del h[: min(first, len(h) - 2)]  # a lone episode in the window keeps the one before it
         t, x = zip(*h)
+        if len(set(t)) < 2:
+            return None
         return bandits.regression_slope(t, x)
 
     def _reward_state(self):
@@ -400,7 +412,7 @@ class NaiveCurriculum(_QCurriculum):
     def _episodes(self):
         return self.cfg.window
 
-    def _reward(self, subtask, ret):
+    def _reward(self, subtask, ret, frames):
         b = self._batch[subtask]
         b.append(ret)
         if len(b) < self.cfg.window:
@@ -427,7 +439,7 @@ class SamplingCurriculum(_Base):
         self._prev: dict[str, float] = {}
         self._buf: dict[str, list[float]] = {s: [] for s in self.arms}
 
-    def _learn(self, subtask, ret):
+    def _learn(self, subtask, ret, frames):
         r = bandits.online_reward(ret, self._prev.get(subtask, 0.0))
         self._prev[subtask] = ret
         b = self._buf[subtask]
