@@ -289,13 +289,21 @@ TINY = ["--scale", "0.001", "--seeds", "1", "--workers", "1", "--envs-per-worker
 
 
 @pytest.mark.integration
-@pytest.mark.timeout(240)
-def test_a_tiny_suite_runs_end_to_end_then_is_skipped(procs, tmp_path):
+@pytest.mark.timeout(480)
+def test_a_tiny_suite_is_time_boxed_then_finished_then_skipped_and_shared_with_the_next_suite(procs, tmp_path):
+    # The commands a user gives, in order, on one folder (one test, so the runs train once).
     out = tmp_path / "exp"
-    p = procs.start("experiment", "ordering", "--out", str(out), *TINY, "--only", "baseline", "--only", "anti",
-                    "--jobs", "2", name="experiment")
-    assert p.wait(200) == 0, procs.log(p)
     suite_dir = out / "ordering"
+    args = ["ordering", "--out", str(out), *TINY, "--only", "baseline", "--only", "anti"]
+    # 1. A box of a second: the first run starts (nothing is measured yet), the second would not fit.
+    p = procs.start("experiment", *args, "--jobs", "1", "--within", "0.0003", "--no-plot", name="boxed")
+    assert p.wait(200) == 1, procs.log(p)
+    assert "not starting anti-s0" in procs.log(p) and "1 runs left out of the time box (anti-s0)" in procs.log(p)
+    assert run_state.finished(suite_dir / "baseline-s0", 5000) and not (suite_dir / "anti-s0" / "up.log").exists()
+    # 2. The same command without the box trains what is left, and plots the suite.
+    p = procs.start("experiment", *args, "--jobs", "2", name="rest")
+    assert p.wait(200) == 0, procs.log(p)
+    assert "1 already done" in procs.log(p) and procs.log(p).count("started ") == 1
     budget = 5000
     for rid in ("baseline-s0", "anti-s0"):
         run = suite_dir / rid
@@ -316,11 +324,17 @@ def test_a_tiny_suite_runs_end_to_end_then_is_skipped(procs, tmp_path):
     for name in ("ordering_curves.png", "ordering_segments.png", "ordering_results.md"):
         assert (suite_dir / name).stat().st_size > 0, name
     assert "B anti" in (suite_dir / "ordering_results.md").read_text()
-    # Run again: everything is done, nothing starts.
-    again = procs.start("experiment", "ordering", "--out", str(out), *TINY, "--only", "baseline", "--only", "anti",
-                        "--no-plot", name="again")
-    assert again.wait(60) == 0, procs.log(again)
-    assert "2 already done" in procs.log(again) and "started" not in procs.log(again)
+    # 3. Everything of the suite is done, so nothing starts; a suite given after it copies the run they share.
+    p = procs.start("experiment", "ordering=1", "trajectory", "--out", str(out), *TINY, "--only", "baseline", "--no-plot",
+                    name="campaign")
+    assert p.wait(120) == 0, procs.log(p)
+    log = procs.log(p)
+    assert "campaign: ordering (1 seed), trajectory (1 seed), in this order" in log
+    assert log.index("suite ordering:") < log.index("suite trajectory:")
+    assert "1 already done" in log and "started" not in log
+    copied = out / "trajectory" / "baseline-s0"
+    assert json.loads((copied / "experiment.json").read_text())["copied_from"] == "ordering/baseline-s0"
+    assert run_state.finished(copied, 5000) and run_state.final_evaluated(copied, 3)
 
 
 @pytest.mark.integration
@@ -383,21 +397,6 @@ def test_the_runs_of_a_killed_experiment_checkpoint_and_stop(procs, tmp_path):
     assert "SIGTERM received, stopping" in (run / "logs" / "learner.log").read_text()
 
 
-@pytest.mark.integration
-@pytest.mark.timeout(240)
-def test_suites_given_together_run_in_order_and_share_their_runs(procs, tmp_path):
-    out = tmp_path / "exp"
-    p = procs.start("experiment", "ordering=1", "trajectory", "--out", str(out), *TINY, "--only", "baseline", "--no-plot",
-                    name="campaign")
-    assert p.wait(200) == 0, procs.log(p)
-    log = procs.log(p)
-    assert "campaign: ordering (1 seed), trajectory (1 seed), in this order" in log
-    assert log.index("suite ordering:") < log.index("suite trajectory:")
-    copied = out / "trajectory" / "baseline-s0"
-    assert json.loads((copied / "experiment.json").read_text())["copied_from"] == "ordering/baseline-s0"
-    assert run_state.finished(copied, 5000) and run_state.final_evaluated(copied, 3) and log.count("started baseline-s0") == 1
-
-
 def test_the_time_box_starts_a_run_only_if_its_frames_fit_at_the_measured_rate():
     clock = FakeClock()
     assert Pace(None, clock).fits(10**9, dict) == (True, None)  # no time box
@@ -443,23 +442,6 @@ def test_a_final_evaluation_is_on_idle_cpu_while_runs_train_or_are_about_to_star
     assert not ex.training_ahead({}, [], pace)
     pace.held.add("b")  # the next run waits for another command: nothing trains any more
     assert not ex.training_ahead({}, ["b"], pace) and ex.training_ahead({"a": None}, ["b"], pace)
-
-
-@pytest.mark.integration
-@pytest.mark.timeout(420)
-def test_a_run_that_would_not_fit_in_the_time_box_is_left_for_the_next_command(procs, tmp_path):
-    out = tmp_path / "exp"
-    args = ["ordering", "--out", str(out), *TINY[:-2], "--final-episodes", "0", "--only", "baseline", "--only", "anti",
-            "--no-plot"]
-    # A box of a second: the first run starts (nothing is measured yet), the second would not fit.
-    p = procs.start("experiment", *args, "--jobs", "1", "--within", "0.0003", name="boxed")
-    assert p.wait(200) == 1, procs.log(p)
-    assert "not starting anti-s0" in procs.log(p) and "1 runs left out of the time box (anti-s0)" in procs.log(p)
-    suite_dir = out / "ordering"
-    assert run_state.finished(suite_dir / "baseline-s0", 5000) and not (suite_dir / "anti-s0" / "up.log").exists()
-    again = procs.start("experiment", *args, name="again")
-    assert again.wait(200) == 0, procs.log(again)
-    assert "1 already done" in procs.log(again) and run_state.finished(suite_dir / "anti-s0", 5000)
 
 
 def test_a_run_started_afresh_does_not_append_to_an_earlier_attempt(tmp_path):

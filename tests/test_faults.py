@@ -36,19 +36,6 @@ def test_learner_sigkill_and_resume_never_goes_backwards(procs, endpoint, tmp_pa
     assert all(w.poll() is None for w in workers), "workers must ride out the learner's restarts"
 
 
-def test_router_restart_is_survived(procs, endpoint, tmp_path):
-    run_dir = tmp_path / "run"
-    learner, workers = start_system(procs, endpoint, run_dir, mode="async")
-    router = procs.procs[0][0]
-    wait_for(lambda: last_frames(run_dir) >= 1000, 90, what="training")
-    procs.stop(router, signal.SIGTERM)
-    time.sleep(3)
-    at_restart = last_frames(run_dir)
-    procs.start("router", "--listen", endpoint, name="router2")
-    wait_for(lambda: last_frames(run_dir) > at_restart + 2000, 90, what="training after the router came back")
-    assert learner.poll() is None and all(w.poll() is None for w in workers)
-
-
 @pytest.mark.parametrize("credits", [0, -1])  # the default (the lag cap, 4), and none
 def test_stalled_learner_does_not_kill_the_run(procs, endpoint, tmp_path, credits):
     run_dir = tmp_path / "run"
@@ -74,7 +61,7 @@ def test_stalled_learner_does_not_kill_the_run(procs, endpoint, tmp_path, credit
 def test_up_restarts_a_crashed_worker(procs, endpoint, tmp_path):
     run_dir = tmp_path / "up"
     up = procs.start("up", "--listen", endpoint, "--run", "u", "--run-dir", str(run_dir), "--workers", "2",
-                     "--envs-per-worker", "4", "--frames", "40000", "--no-progress", name="up")
+                     "--envs-per-worker", "4", "--frames", "12000", "--no-progress", name="up")
     log0 = run_dir / "logs" / "w0.log"
     pid = int(wait_for(lambda: log0.exists() and re.search(r"pid (\d+)", log0.read_text()), 60, what="w0 up").group(1))
     wait_for(lambda: last_frames(run_dir) > 500, 60, what="training")

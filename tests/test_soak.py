@@ -286,7 +286,8 @@ ROUTER_RESTARTS = 2
 
 @pytest.mark.timeout(600)
 def test_services_started_separately_survive_router_restarts(procs, endpoint, tmp_path):
-    """A standalone router SIGKILLed and started again twice under a learner, a teacher and two workers."""
+    """A standalone router SIGKILLed and started again twice under a learner, a teacher and two workers. The
+    learner is async: a credit granted while the router is down is lost, and the workers must not starve."""
     rng = np.random.default_rng(int(os.environ.get("TSCL_SOAK_SEED", "12")) + 1)
     run_dir = tmp_path / "run"
     budget = FRAMES_PER_KILL * 6
@@ -295,7 +296,7 @@ def test_services_started_separately_survive_router_restarts(procs, endpoint, tm
     kills: list[tuple[str, float]] = []
     try:
         wire = Wire(session, "r")
-        learner = procs.start("learner", "--connect", endpoint, "--run", "r", "--run-dir", str(run_dir), "--mode", "sync",
+        learner = procs.start("learner", "--connect", endpoint, "--run", "r", "--run-dir", str(run_dir), "--mode", "async",
                               "--frames", str(budget), name="learner")
         teacher = procs.start("teacher", "--connect", endpoint, "--run", "r", "--run-dir", str(run_dir),
                               "--curriculum", "manual", "--trajectory", "B", "--pacing", str(PACING), name="teacher")
