@@ -306,8 +306,8 @@ def curves_markdown(per_setting: list[dict], bench: BenchLearnConfig) -> str:
         frames = sorted({f for c in mine for p in c["points"] for f in p})
         step = -(-len(frames) // CURVE_COLUMNS)
         shown = frames[::-1][::step][::-1]  # evenly spaced, ending at the last
-        text += [f"**{subtask}**", "", "| setting | seeds | " + " | ".join(short_frames(f) for f in shown) + " |",
-                 "|" + " --- |" * (len(shown) + 2)]
+        text += [f"**{subtask}**", "", "| setting | seeds | " + " | ".join(short_frames(f) for f in shown)
+                 + f" | last {LAST_POINTS} (mean) |", "|" + " --- |" * (len(shown) + 3)]
         for c in mine:
             cells = []
             for f in shown:
@@ -316,9 +316,23 @@ def curves_markdown(per_setting: list[dict], bench: BenchLearnConfig) -> str:
                     cells.append(f"{sum(got) / len(got):.1%}")
                 else:
                     cells.append(" / ".join("stopped" if g is None else f"{g:.1%}" for g in got))
+            last = last_points_mean(c["points"], frames[-LAST_POINTS:])
+            cells.append("-" if last is None else f"{last:.1%}")
             text.append(f"| {c['setting']} | {len(c['seeds'])} | " + " | ".join(cells) + " |")
         text.append("")
+    text.append(f"Last {LAST_POINTS} (mean): the mean over seeds and over the last {LAST_POINTS} evaluation points of "
+                "the subtask (\"-\" where a run stopped before one of them).")
     return "\n".join(text)
+
+
+LAST_POINTS = 5
+"""Evaluation points averaged at the end of a curve: one point is a noisy 200-episode estimate."""
+
+
+def last_points_mean(points: list[dict[int, float]], frames: list[int]) -> float | None:
+    """Mean success over the seeds' `points` ({frames: success}) at `frames`; None if a seed lacks one."""
+    got = [p.get(f) for p in points for f in frames]
+    return None if not got or None in got else sum(got) / len(got)
 
 
 def _fmt(x, pattern: str) -> str:

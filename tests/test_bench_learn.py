@@ -239,10 +239,14 @@ def test_sweep_curves_put_each_evaluation_on_its_point_and_mark_stopped_runs():
     assert lines == [{"setting": "a", "subtask": "M1S1", "seeds": [0, 1],
                       "points": [{100_000: 0.1, 200_000: 0.2, 300_000: 0.4}, {100_000: 0.3, 200_000: 0.6}]}]
     text = sweep.curves_markdown(lines, bench)
-    assert "| setting | seeds | 100K | 200K | 300K |" in text and "| a | 2 | 20.0% | 40.0% | 40.0% / stopped |" in text
-    long = [{"setting": "a", "subtask": "M1S1", "seeds": [0], "points": [{k * 100_000: k / 100 for k in range(1, 26)}]}]
-    header = next(line for line in sweep.curves_markdown(long, bench).splitlines() if line.startswith("| setting"))
-    assert header == "| setting | seeds | 100K | 400K | 700K | 1M | 1.3M | 1.6M | 1.9M | 2.2M | 2.5M |"  # ends at the last
+    assert "| setting | seeds | 100K | 200K | 300K | last 5 (mean) |" in text
+    assert "| a | 2 | 20.0% | 40.0% | 40.0% / stopped | - |" in text  # fewer than five points, and a stopped run
+    long = [{"setting": "a", "subtask": "M1S1", "seeds": [0, 1], "points": [{k * 100_000: k / 100 for k in range(1, 26)},
+                                                                        {k * 100_000: 0.5 for k in range(1, 26)}]}]
+    text = sweep.curves_markdown(long, bench)
+    header = next(line for line in text.splitlines() if line.startswith("| setting"))
+    assert header == "| setting | seeds | 100K | 400K | 700K | 1M | 1.3M | 1.6M | 1.9M | 2.2M | 2.5M | last 5 (mean) |"  # ends at the last
+    assert text.splitlines()[-3].endswith("| 36.5% |")  # seed 0's 21..25% and seed 1's 50%: (0.23 + 0.5) / 2
     assert sweep._plot_curves(lines, 300_000)[:4] == b"\x89PNG"
 
 
