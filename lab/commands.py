@@ -22,6 +22,7 @@ def experiment(
     first_seed: Annotated[int, typer.Option("--first-seed", min=0, help="First seed (add seeds to a finished suite).")] = 0,
     jobs: Annotated[int, typer.Option("--jobs", help="Runs side by side, each a tscl up with its own router port.")] = 1,
     only: Annotated[Optional[list[str]], typer.Option("--only", help="Run only this condition (repeatable), e.g. baseline, B.")] = None,
+    extra: Annotated[bool, typer.Option("--extra", help="Also the conditions beyond the paper's figure (teacher: windowMC, the window teacher with the settings of the original TSCL code for Minecraft).")] = False,
     workers: Annotated[Optional[int], typer.Option("--workers", help="Worker processes per run.")] = None,
     envs_per_worker: Annotated[Optional[int], typer.Option("--envs-per-worker", help="Environments per worker.")] = None,
     mode: ModeOpt = None,
@@ -42,7 +43,7 @@ def experiment(
     with CliError():
         settings.check_config(config)
         cfgs = [experiment_service.ExperimentConfig(
-            suite=name, out=str(out), scale=scale, seeds=n, first_seed=first_seed, jobs=jobs, only=tuple(only or ()),
+            suite=name, out=str(out), scale=scale, seeds=n, first_seed=first_seed, jobs=jobs, only=tuple(only or ()), extra=extra,
             workers=workers, envs_per_worker=envs_per_worker, mode=mode, eval_episodes=eval_episodes,
             final_episodes=final_episodes, config=as_str(config), plot=plot, reuse=reuse)
             for name, n in suites_lab.parse_suites(suite, default_seeds=seeds)]
@@ -62,14 +63,15 @@ def plan_cmd(
     final_episodes: Annotated[int, typer.Option("--final-episodes", min=0, help="Episodes per subtask and policy on final checkpoints.")] = 500,
     retrospective: Annotated[bool, typer.Option("--retrospective", help="The plan is written after its data: say so in it.")] = False,
     replace: Annotated[bool, typer.Option("--replace", help="Overwrite a plan under which no run has finished yet.")] = False,
+    extra: Annotated[bool, typer.Option("--extra", help="Also the conditions beyond the paper's figure (teacher: windowMC, the window teacher with the settings of the original TSCL code for Minecraft).")] = False,
 ) -> None:
     """Write a suite's analysis plan (metrics, tests, margin, Holm families, seeds) before its runs; tscl experiment then follows it."""
     from lab import analysis_plan, run_state
     from lab import suites as suites_lab
 
     with CliError():
-        specs = suites_lab.plan(suite, scale=scale, seeds=seeds)
-        names = [c.name for c in suites_lab.conditions(suite, scale)]
+        specs = suites_lab.plan(suite, scale=scale, seeds=seeds, extra=extra)
+        names = [c.name for c in suites_lab.conditions(suite, scale, extra)]
         suite_dir = out / suite
         seen = tuple(s.id for s in specs if run_state.finished(suite_dir / s.id, s.frames))
         written = analysis_plan.default_plan(suite, names, list(range(seeds)), episodes_per_point=eval_episodes,
@@ -114,6 +116,7 @@ def progress(
     hours: Annotated[float, typer.Option("--hours", help="Throughput over the training of the last HOURS.")] = 24.0,
     final_episodes: Annotated[int, typer.Option("--final-episodes", help="The suites' --final-episodes.")] = 500,
     json_out: Annotated[bool, typer.Option("--json", help="One JSON object instead of text.")] = False,
+    extra: Annotated[bool, typer.Option("--extra", help="Also the conditions beyond the paper's figure (teacher: windowMC, the window teacher with the settings of the original TSCL code for Minecraft).")] = False,
 ) -> None:
     """How far a campaign of tscl experiment suites is: runs finished, frames to go, throughput and time left."""
     import dataclasses
@@ -128,7 +131,7 @@ def progress(
             raise FileNotFoundError(f"no such folder {out}")
         if not hours > 0:
             raise ValueError(f"--hours must be > 0, got {hours}")
-        rows = progress_lab.suite_progress(out, suites, scale, final_episodes)
+        rows = progress_lab.suite_progress(out, suites, scale, final_episodes, extra)
         rate = progress_lab.throughput(out, hours)
     left = sum(r.frames_total - r.frames_done for r in rows)
     eta_h = left / rate["fps"] / 3600 if rate["fps"] else None

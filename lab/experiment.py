@@ -64,6 +64,8 @@ class ExperimentConfig:
     """Runs side by side."""
     only: tuple[str, ...] = ()
     """Conditions to run (default: all of the suite)."""
+    extra: bool = False
+    """Also the suite's conditions beyond the paper's figure (teacher: windowMC)."""
     workers: int | None = None
     """Worker processes per run (default: tscl up's)."""
     envs_per_worker: int | None = None
@@ -102,7 +104,7 @@ class ExperimentConfig:
         # Checked as every run's tscl up will check them, before the first run starts.
         build(UpConfig, {k: v for k, v in (("workers", self.workers), ("envs_per_worker", self.envs_per_worker),
                                            ("mode", self.mode), ("eval_episodes", self.eval_episodes)) if v is not None}, "up")
-        plan(self.suite, scale=self.scale, seeds=self.seeds, first_seed=self.first_seed, only=self.only)
+        plan(self.suite, scale=self.scale, seeds=self.seeds, first_seed=self.first_seed, only=self.only, extra=self.extra)
 
     @property
     def suite_dir(self) -> Path:
@@ -243,12 +245,14 @@ def write_manifest(cfg: ExperimentConfig, specs: list[RunSpec]) -> dict[str, dic
             run = {**run, "copied_from": earlier["copied_from"]}
         runs[spec.id] = run
         spec_path.write_text(json.dumps(run, indent=1))
-    conds = conditions(cfg.suite, cfg.scale)
+    conds = conditions(cfg.suite, cfg.scale, cfg.extra)
+    names = [c.name for c in conds]
     manifest_path.write_text(json.dumps({
         "suite": cfg.suite, "scale": cfg.scale, "budget": specs[0].frames, "eval_every": specs[0].eval_every,
         "target": "M3S3", "baseline": conds[0].name, "learner": learner,
         "conditions": [dataclasses.asdict(c) for c in conds],
-        "runs": sorted(runs.values(), key=lambda r: (r["seed"], [c.name for c in conds].index(r["condition"]))),
+        # A condition left out of this command (an extra one, without --extra) sorts last.
+        "runs": sorted(runs.values(), key=lambda r: (r["seed"], names.index(r["condition"]) if r["condition"] in names else len(names))),
     }, indent=1))
     return records
 
@@ -285,7 +289,7 @@ def ensure_analysis_plan(cfg: ExperimentConfig, specs: list[RunSpec]) -> None:
 
         episodes = cfg.eval_episodes or UpConfig.eval_episodes
         current = analysis_plan.default_plan(
-            cfg.suite, [c.name for c in conditions(cfg.suite, cfg.scale)], list(range(cfg.first_seed + cfg.seeds)),
+            cfg.suite, [c.name for c in conditions(cfg.suite, cfg.scale, cfg.extra)], list(range(cfg.first_seed + cfg.seeds)),
             episodes_per_point=episodes, final_episodes=cfg.final_episodes, seen_before=tuple(done))
         log.info("wrote %s%s", analysis_plan.write_plan(cfg.suite_dir, current),
                  f" (after {len(done)} runs had finished: it names them)" if done else "")
@@ -307,7 +311,7 @@ def run(cfg: ExperimentConfig, stop: threading.Event, pace: Pace | None = None) 
     from common.runtime.folder_lock import held_by_another
     from common.runtime.lifecycle import lower_priority, restore_priority
 
-    specs = plan(cfg.suite, scale=cfg.scale, seeds=cfg.seeds, first_seed=cfg.first_seed, only=cfg.only)
+    specs = plan(cfg.suite, scale=cfg.scale, seeds=cfg.seeds, first_seed=cfg.first_seed, only=cfg.only, extra=cfg.extra)
     records = write_manifest(cfg, specs)
     ensure_analysis_plan(cfg, specs)
     todo = [s for s in specs if not finished(cfg.suite_dir / s.id, s.frames)]

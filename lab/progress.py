@@ -47,12 +47,14 @@ def _run_key(spec) -> str:
     return json.dumps({k: record[k] for k in ex.SAME_RUN_KEYS if k != "options"}, sort_keys=True)
 
 
-def suite_progress(out: Path, suites: list[tuple[str, int]], scale: float, final_episodes: int = 500) -> list[SuiteProgress]:
-    """Progress of each (suite, seeds), in the order given (a run is trained by the first suite that has it)."""
+def suite_progress(out: Path, suites: list[tuple[str, int]], scale: float, final_episodes: int = 500,
+                   extra: bool = False) -> list[SuiteProgress]:
+    """Progress of each (suite, seeds), in the order given (a run is trained by the first suite that has it);
+    `extra`: with the suites' extra conditions."""
     seen: set[str] = set()
     result = []
     for suite, seeds in suites:
-        specs = suites_lab.plan(suite, scale=scale, seeds=seeds)
+        specs = suites_lab.plan(suite, scale=scale, seeds=seeds, extra=extra)
         shared = finished = evaluated = running = total = done = 0
         for spec in specs:
             run_dir = Path(out) / suite / spec.id

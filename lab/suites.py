@@ -8,7 +8,8 @@ figure of the paper is read against it):
 - `ordering` (fig. 6): manual B regular, anti and random (the order seeded by the run seed).
 - `teacher` (fig. 7): online, window and sampling teachers and uniform sampling over all nine
   subtasks, each leading for `TEACHER_FRAMES` then handing over to the target, against
-  manual B and the baseline.
+  manual B and the baseline. With `extra`, also `windowMC`: the window teacher with the
+  settings of Matiisen et al.'s own code for their Minecraft task (`TSCL_MINECRAFT`).
 
 Budget at scale 1: `BUDGET` = 5M learner frames for every run of every suite. The paper
 states only the pacing values; 5M is 5 subtasks x 600K (the slowest pacing it compares, so
@@ -37,6 +38,9 @@ TEACHER_FRAMES = 4 * PACING
 EVAL_POINTS = 20
 """Evaluations per run after the one at frame 0: every budget / EVAL_POINTS frames."""
 TEACHERS = ("online", "window", "sampling", "uniform")
+TSCL_MINECRAFT = {"window_frames": 10_000, "alpha": 1.0, "epsilon": 0.1, "use_abs": True}
+"""The window teacher as Matiisen et al.'s code ran it on Minecraft: the slope over the last 10,000
+timesteps (scaled like every frame count), taken as Q itself, epsilon-greedy (0.1) on |Q|."""
 
 
 @dataclass(frozen=True)
@@ -115,8 +119,9 @@ def _k(frames: int) -> str:
     return f"{frames // 1000}K" if frames % 1_000_000 else f"{frames // 1_000_000}M"
 
 
-def conditions(suite: str, scale: float = 1.0) -> list[Condition]:
-    """The conditions of `suite`, frame counts multiplied by `scale`; the baseline comes first."""
+def conditions(suite: str, scale: float = 1.0, extra: bool = False) -> list[Condition]:
+    """The conditions of `suite`, frame counts multiplied by `scale`; the baseline comes first, the
+    extra ones (beyond the paper's figure) last, with `extra` only."""
     pacing = _scaled(PACING, scale)
     manual_b = {"name": "manual", "trajectory": "B", "pacing": pacing, "ordering": "regular"}
     baseline = Condition("baseline", "baseline (target only)", {"name": "target"})
@@ -129,23 +134,28 @@ def conditions(suite: str, scale: float = 1.0) -> list[Condition]:
         return [baseline] + [Condition(o, f"B {o}", {**manual_b, "ordering": o}) for o in ("regular", "anti", "random")]
     if suite == "teacher":
         handover = _scaled(TEACHER_FRAMES, scale)
+        extras = [Condition("windowMC", "window, TSCL's Minecraft settings",
+                            {"name": "window", "teacher_frames": handover, **TSCL_MINECRAFT,
+                             "window_frames": _scaled(TSCL_MINECRAFT["window_frames"], scale)})] if extra else []
         return [baseline, Condition("manualB", "manual B", manual_b)] + [
-            Condition(t, t, {"name": t, "teacher_frames": handover}) for t in TEACHERS]
+            Condition(t, t, {"name": t, "teacher_frames": handover}) for t in TEACHERS] + extras
     raise ValueError(f"suite must be one of {', '.join(SUITES)}, got {suite!r}")
 
 
 def plan(suite: str, *, scale: float = 1.0, seeds: int = 3, first_seed: int = 0,
-         only: tuple[str, ...] = ()) -> list[RunSpec]:
-    """Every run of a suite: each condition (or those in `only`) with seeds first_seed.., seed-major."""
+         only: tuple[str, ...] = (), extra: bool = False) -> list[RunSpec]:
+    """Every run of a suite: each condition (or those in `only`; the extra ones with `extra`) with seeds
+    first_seed.., seed-major."""
     if not (math.isfinite(scale) and scale > 0):
         raise ValueError(f"--scale must be a finite number > 0, got {scale}")
     if seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {seeds}")
-    conds = conditions(suite, scale)
+    conds = conditions(suite, scale, extra)
     unknown = set(only) - {c.name for c in conds}
     if unknown:
+        hint = "; give --extra for its extra conditions" if unknown & {c.name for c in conditions(suite, scale, True)} else ""
         raise ValueError(f"--only: {', '.join(sorted(unknown))} not in suite {suite} "
-                         f"(its conditions: {', '.join(c.name for c in conds)})")
+                         f"(its conditions: {', '.join(c.name for c in conds)}{hint})")
     budget = _scaled(BUDGET, scale)
     every = max(1, budget // EVAL_POINTS)
     return [RunSpec(suite, c, s, budget, every) for s in range(first_seed, first_seed + seeds)

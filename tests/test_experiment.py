@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 
 from cli import app
 from common.runtime import run_folder
+from common.curricula.curricula import CurriculumConfig
 from lab import analysis_plan, run_state, suites
 from lab import experiment as ex
 from lab.time_box import Pace
@@ -62,6 +63,24 @@ def test_teacher_suite_hands_over_where_manual_b_starts_its_target_segment():
     for t in ("online", "window", "sampling", "uniform"):
         assert cur[t] == {"name": t, "teacher_frames": 2_000_000}
     assert cur["manualB"]["trajectory"] == "B" and 4 * cur["manualB"]["pacing"] == 2_000_000
+
+
+def test_the_teacher_suites_extra_condition_is_the_window_teacher_as_the_tscl_code_ran_it_on_minecraft(tmp_path):
+    assert "windowMC" not in names("teacher") and [c.name for c in suites.conditions("teacher", extra=True)][-1] == "windowMC"
+    expect = {"name": "window", "teacher_frames": 2_000_000, "window_frames": 10_000, "alpha": 1.0, "epsilon": 0.1,
+              "use_abs": True}
+    assert suites.conditions("teacher", extra=True)[-1].curriculum == expect
+    (spec,) = suites.plan("teacher", scale=0.01, seeds=1, only=("windowMC",), extra=True)
+    assert spec.curriculum() == {**expect, "teacher_frames": 20_000, "window_frames": 100, "seed": 0}
+    CurriculumConfig(**spec.curriculum())  # what the run's teacher will build
+    with pytest.raises(ValueError, match="windowMC not in suite teacher .*; give --extra for its extra conditions"):
+        suites.plan("teacher", only=("windowMC",))
+    # A later command without --extra keeps the extra runs in the manifest (last), not in its conditions.
+    cfg = ex.ExperimentConfig(suite="teacher", out=str(tmp_path), scale=0.01, seeds=1, extra=True)
+    ex.write_manifest(cfg, suites.plan("teacher", scale=0.01, seeds=1, extra=True))
+    ex.write_manifest(dataclasses.replace(cfg, extra=False), suites.plan("teacher", scale=0.01, seeds=1))
+    suite = json.loads((tmp_path / "teacher" / "suite.json").read_text())
+    assert [r["id"] for r in suite["runs"]][-1] == "windowMC-s0" and "windowMC" not in [c["name"] for c in suite["conditions"]]
 
 
 def test_scale_multiplies_every_frame_count():
@@ -278,6 +297,7 @@ def test_runs_differing_in_seed_frames_curriculum_or_options_are_not_the_same_ru
     (["pacing", "--scale", "0"], "--scale must be a finite number > 0"),
     (["pacing", "--only", "X"], "X not in suite pacing"),
     (["pacing", "--within", "0"], "--within must be > 0 hours"),
+    (["teacher", "--only", "windowMC"], "give --extra for its extra conditions"),
 ])
 def test_bad_experiment_input_is_one_line_and_status_2(args, message, tmp_path):
     result = CliRunner().invoke(app, ["experiment", *args, "--out", str(tmp_path)])

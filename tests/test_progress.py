@@ -45,6 +45,8 @@ def test_runs_shared_by_suites_are_counted_once_and_frames_left_add_up(tmp_path)
     # The teacher suite's baseline and manual B of seed 0 are the trajectory suite's: trained there, once.
     assert (teacher.runs, teacher.shared, teacher.finished) == (6, 2, 0)
     assert teacher.frames_total == 4 * budget and teacher.frames_done == 0
+    _, teacher = progress.suite_progress(tmp_path, [("trajectory", 2), ("teacher", 1)], SCALE, extra=True)
+    assert (teacher.runs, teacher.shared, teacher.frames_total) == (7, 2, 5 * budget)  # and windowMC
 
 
 def test_throughput_is_frames_over_the_time_some_run_was_training(tmp_path):
