@@ -89,6 +89,7 @@ def sweep(
     only: Annotated[Optional[list[str]], typer.Option("--only", help="Settings to run (repeatable; default all).")] = None,
     seed: Annotated[Optional[list[int]], typer.Option("--seed", help="Seeds to run (repeatable; default 0 .. [sweep] seeds - 1).")] = None,
     within: Annotated[Optional[float], typer.Option("--within", help="Hours: a run that would end past them (its setting's pace so far says, or the slowest setting's for one not run yet) is left for the next command, exit status 1.")] = None,
+    report: Annotated[bool, typer.Option("--report", help="Run nothing: write the tables, curves and ranking again from OUT/runs.jsonl.")] = False,
 ) -> None:
     """Settings of tscl up compared by frames and seconds to held-out success (resumable: run it again to go on)."""
     import signal
@@ -98,6 +99,13 @@ def sweep(
 
     with CliError():
         sweep_lab.load_sweep(file)
+        if report:
+            sweep_lab.report(file, out)
+    if report:
+        for name in ("table.md", "ranking.md"):
+            if (out / name).exists():
+                typer.echo((out / name).read_text())
+        raise typer.Exit(0)
     # SIGTERM unwinds like Ctrl-C, so the run in progress stops its processes (it is measured again next time).
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     with CliError():

@@ -22,7 +22,8 @@ A run cut off mid-way is lost (it is measured again), so a sweep that spans sess
 time box (`within` hours): a run that the pace of its setting's runs of the task so far (or of
 the slowest setting, for one not yet run) says would not end in it is left for the next command.
 After every run, `<out>/table.md` and `sweep.png` (frames and seconds to each threshold) and
-`curves.md` and `curves.png` (success at each evaluation, per setting) are rewritten.
+`curves.md` and `curves.png` (success at each evaluation, per setting) are rewritten, and
+`ranking.md` where the file has a `[rank]` table (`lab.ranking`).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ import tomllib
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
+from lab import ranking
 from lab.bench_learn import BenchLearnConfig, measure, parse_task, reached_text, record, summarise
 
 RUNS_NAME = "runs.jsonl"
@@ -59,9 +61,10 @@ def measure_sha(bench: BenchLearnConfig, task: str) -> str:
     return hashlib.sha256(json.dumps(how, sort_keys=True).encode()).hexdigest()[:12]
 
 
-def load_sweep(path: str | Path) -> tuple[BenchLearnConfig, list[Setting], dict]:
-    """(measurement, settings in file order, the changes of each setting from the base) from a sweep
-    file; ValueError naming what is wrong, a setting that `tscl up` would refuse included."""
+def load_sweep(path: str | Path) -> tuple[BenchLearnConfig, list[Setting], dict, ranking.Rule | None]:
+    """(measurement, settings in file order, the changes of each setting from the base, the ranking
+    rule or None) from a sweep file; ValueError naming what is wrong, a setting that `tscl up` would
+    refuse included."""
     from common.runtime.config import build
 
     try:
@@ -75,6 +78,9 @@ def load_sweep(path: str | Path) -> tuple[BenchLearnConfig, list[Setting], dict]
             raise ValueError(f"sweep file {path}: {where} must be a table, e.g. {example}; got {value!r}")
         return value
 
+    tables = {"sweep", "base", "settings", "rank"}
+    if set(data) - tables:
+        raise ValueError(f"sweep file {path}: {', '.join(sorted(set(data) - tables))}: not known; known: {', '.join(sorted(tables))}")
     known = {f.name for f in fields(BenchLearnConfig)} - {"systems", "config"}
     options = table(data, "sweep", "sweep", "[sweep] seeds = 2")
     unknown = set(options) - known
@@ -96,7 +102,8 @@ def load_sweep(path: str | Path) -> tuple[BenchLearnConfig, list[Setting], dict]
         raise ValueError(f"sweep file {path} has no [settings.NAME] table")
     for s in settings:
         _check_setting(s)
-    return bench, settings, changes
+    rule = ranking.load_rule(data.get("rank"), dict(parse_task(t) for t in bench.tasks), [s.name for s in settings])
+    return bench, settings, changes, rule
 
 
 def _check_setting(s: Setting) -> None:
@@ -171,7 +178,7 @@ def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds:
     if within is not None and not within > 0:
         raise ValueError(f"--within must be > 0 hours, got {within}")
     deadline = None if within is None else clock() + within * 3600
-    bench, settings, changes = load_sweep(path)
+    bench, settings, changes, rule = load_sweep(path)
     unknown = set(only) - {s.name for s in settings}
     if unknown:
         raise ValueError(f"--only: {', '.join(sorted(unknown))} not in the sweep (its settings: {', '.join(s.name for s in settings)})")
@@ -217,9 +224,21 @@ def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds:
                 f.write(json.dumps(row) + "\n")
             kept.unlink(missing_ok=True)  # an earlier failure of this run, now measured
             log(f"{s.name} {row['subtask']} seed {seed}: {reached_text(row['reached'])}; {row['fps']:,.0f} frames/s")
-            write_results(out, bench, settings)
-        write_results(out, bench, settings)
+            write_results(out, bench, settings, rule)
+        write_results(out, bench, settings, rule)
         return failed
+
+
+def report(path: str | Path, out: str | Path) -> None:
+    """Write out's tables, curves and ranking again from its runs.jsonl, as the file says now; run nothing."""
+    from common.runtime.folder_lock import hold_folder
+
+    bench, settings, _, rule = load_sweep(path)
+    out = Path(out)
+    if not (out / RUNS_NAME).exists():
+        raise FileNotFoundError(f"no {RUNS_NAME} in {out}: run the sweep first")
+    with hold_folder(out, "sweep folder", "--out"):
+        write_results(out, bench, settings, rule)
 
 
 def _commit() -> str | None:
@@ -243,10 +262,10 @@ def _changes_text(changes: dict) -> str:
     return "; ".join(f"{t}.{k} = {v}" for t, values in changes.items() for k, v in values.items()) or "(base)"
 
 
-def write_results(out: Path, bench: BenchLearnConfig, settings: list[Setting]) -> None:
+def write_results(out: Path, bench: BenchLearnConfig, settings: list[Setting], rule: ranking.Rule | None = None) -> None:
     """table.md, sweep.png (frames to each threshold), curves.md and curves.png (success per
-    evaluation) from the runs of runs.jsonl that the file's settings and options make now (older
-    records stay in runs.jsonl); each file replaced whole."""
+    evaluation), and with a rule ranking.md, from the runs of runs.jsonl that the file's settings
+    and options make now (older records stay in runs.jsonl); each file replaced whole."""
     from common.runtime.checkpoint import write_atomic
 
     order = [s.name for s in settings]
@@ -267,6 +286,8 @@ def write_results(out: Path, bench: BenchLearnConfig, settings: list[Setting]) -
     write_atomic(out / "table.md", text.encode(), sync=False)
     runs_curves = curves(records, order, bench.eval_every)
     write_atomic(out / "curves.md", curves_markdown(runs_curves, bench).encode(), sync=False)
+    if rule is not None:
+        write_atomic(out / "ranking.md", ranking.markdown(records, order, rule, bench.seeds).encode(), sync=False)
     for name, png in (("sweep.png", _plot(rows, order, bench.max_frames)),
                       ("curves.png", _plot_curves(runs_curves, bench.max_frames))):
         if png is not None:

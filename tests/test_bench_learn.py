@@ -130,7 +130,7 @@ def test_a_killed_sweep_leaves_no_training_behind(procs, tmp_path):
 def test_a_sweep_leaves_a_run_that_would_not_fit_its_time_box(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text("[sweep]\ntasks = ['M1S1:1.0']\nseeds = 1\n[settings.small]\n[settings.adam.a2c]\noptimizer = 'adam'\n")
-    bench, settings, _ = sweep.load_sweep(path)
+    bench, settings, _, _ = sweep.load_sweep(path)
     out = tmp_path / "out"
     out.mkdir()
     done = json.dumps({"setting": "small", "sha": settings[0].sha, "measure": sweep.measure_sha(bench, "M1S1:1.0"),
@@ -162,7 +162,7 @@ def test_a_sweep_estimates_a_run_by_its_own_setting_first():
                          ids=lambda p: p.name)
 def test_every_sweep_file_holds_valid_settings(path):
     # load_sweep builds every setting into the services' configs, as tscl up will.
-    _, settings, _ = sweep.load_sweep(path)
+    _, settings, _, _ = sweep.load_sweep(path)
     assert settings
 
 
@@ -226,6 +226,29 @@ def test_a_sweep_run_again_under_other_options_measures_again_and_tables_only_th
     assert "| b | a2c.lr = 0.003 | M1S1 | 50% | 1/1 | 300,000 |" in table and "0.002" not in table
     assert "| a | a2c.lr = 0.001 | M1S1 | 90% | 1/1 |" in table and "Each run up to 2,000 frames" in table
     assert len(sweep.done_runs(out)) == 6  # the older runs stay in runs.jsonl
+
+
+def test_a_sweep_with_a_rank_table_writes_its_ranking_and_report_writes_it_again(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from cli import app
+
+    monkeypatch.setattr(sweep, "measure", fake_measure({}))
+    path, out = tmp_path / "s.toml", tmp_path / "out"
+    result = CliRunner().invoke(app, ["sweep", str(path), "--out", str(out), "--report"])
+    assert result.exit_code == 2 and "s.toml" in result.output  # no such file
+    path.write_text(SWEEP + "[rank]\nkeys = ['M1S1:0.5 frames']\ndefault_against = 'b'\n")
+    result = CliRunner().invoke(app, ["sweep", str(path), "--out", str(out), "--report"])
+    assert result.exit_code == 2 and "no runs.jsonl in" in result.output and "run the sweep first" in result.output
+    assert sweep.run(path, out) == 0
+    ranked = (out / "ranking.md").read_text()
+    assert "| 1 | a | 100,000 |" in ranked and "| 2 | b | 200,000 |" in ranked  # a reaches 50% at lr x 1e8 frames
+    assert "Best (a) against b on M1S1 50% (frames), per seed: seed 0: 100,000 against 200,000" in ranked
+    for name in ("ranking.md", "table.md"):
+        (out / name).unlink()
+    result = CliRunner().invoke(app, ["sweep", str(path), "--out", str(out), "--report"])
+    assert result.exit_code == 0 and (out / "ranking.md").read_text() == ranked and (out / "table.md").exists()
+    assert "Sooner on every seed: **yes**" in result.output
 
 
 def test_sweep_curves_put_each_evaluation_on_its_point_and_mark_stopped_runs():

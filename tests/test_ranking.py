@@ -1,0 +1,107 @@
+"""A sweep's [rank] rule: keys, ties within a margin, misses, and the per-seed test of a new default."""
+
+from __future__ import annotations
+
+import pytest
+
+from lab import ranking, sweep
+
+TASKS = {"M1S1": (0.5, 0.8), "M3S2": (0.25, 0.4)}
+KEYS = ["M3S2:0.4 seconds", "M1S1:0.8 seconds", "M3S2:0.4 frames", "M3S2 end"]
+
+
+def run(setting, subtask, seed, reached, end):
+    """A runs.jsonl record: `reached` maps a threshold to (frames, seconds) or None."""
+    return {"setting": setting, "subtask": subtask, "seed": seed, "reached": {f"{t:g}": v for t, v in reached.items()},
+            "evals": [[100_000, 10.0, 0.1], [200_000, 20.0, end]]}
+
+
+def m3s2(setting, per_seed, end=0.3):
+    """Two seeds of M3S2: (frames, seconds) to 40% per seed, or None for a miss."""
+    return [run(setting, "M3S2", s, {0.25: (1, 1.0), 0.4: v}, end) for s, v in enumerate(per_seed)]
+
+
+def m1s1(setting, seconds):
+    return [run(setting, "M1S1", s, {0.5: (1, 1.0), 0.8: (10, x)}, 0.9) for s, x in enumerate(seconds)]
+
+
+def rule(**kw):
+    return ranking.load_rule({"keys": KEYS, "tie_within": 0.1, **kw}, TASKS, ["a2c", "fast", "close", "slow", "miss"])
+
+
+def test_settings_sort_by_the_first_key_and_ties_go_to_the_next():
+    records = (m3s2("a2c", [(900, 500.0), (900, 540.0)]) + m1s1("a2c", [290, 300])
+               + m3s2("fast", [(800, 400.0), (800, 420.0)]) + m1s1("fast", [200, 220])  # median 410 s
+               + m3s2("close", [(700, 440.0), (700, 440.0)]) + m1s1("close", [100, 120])  # 440 s: within 10% of 410
+               + m3s2("slow", [(600, 700.0), (600, 800.0)]) + m1s1("slow", [50, 50])
+               + m3s2("miss", [(600, 300.0), None]) + m1s1("miss", [10, 10]))  # a miss is the upper median of two
+    r = rule(default_against="a2c")
+    vals = ranking.values(records, ["a2c", "fast", "close", "slow", "miss"], r, seeds=2)
+    assert vals["fast"][r.keys[0]] == 410.0 and vals["miss"][r.keys[0]] is None
+    # close ties with fast on M3S2 and wins on M1S1; a2c (520 s) is past 10% of 410 s (451).
+    assert ranking.rank(vals, r) == [["close"], ["fast"], ["a2c"], ["slow"], ["miss"]]
+    text = ranking.markdown(records, ["a2c", "fast", "close", "slow", "miss"], r, seeds=2)
+    assert "| 1 | close | 440 | 110 | 700 | 30.0% |" in text and "| 5 | miss | not reached |" in text
+    assert "Best (close) against a2c on M3S2 40% (seconds), per seed: seed 0: 440 against 500; seed 1: 440 against 540" in text
+    assert "Sooner on every seed: **yes**" in text
+
+
+def test_settings_tied_on_every_key_share_a_place_and_a_seed_lost_says_no():
+    records = (m3s2("a2c", [(900, 300.0), (900, 560.0)]) + m1s1("a2c", [100, 100])  # median 430 s: within 10% of 400
+               + m3s2("fast", [(900, 400.0), (900, 400.0)]) + m1s1("fast", [100, 100])
+               + m3s2("close", [(900, 400.0), (900, 400.0)]) + m1s1("close", [100, 100]))
+    r = rule(default_against="a2c")
+    names = ["a2c", "fast", "close"]
+    assert ranking.rank(ranking.values(records, names, r, 2), r) == [["fast", "close", "a2c"]]  # equal on the rest too
+    text = ranking.markdown(records, names, r, seeds=2)
+    assert [line.split(" | ")[:2] for line in text.splitlines() if line.startswith("| 1=")] == [
+        ["| 1=", "fast"], ["| 1=", "close"], ["| 1=", "a2c"]]
+    assert "seed 0: 400 against 300; seed 1: 400 against 560" in text and "Sooner on every seed: **no**" in text
+    assert "tied with others after every key" in text
+    assert not ranking.sooner(None, None) and ranking.sooner(5.0, None) and not ranking.sooner(5.0, 5.0)
+
+
+def test_a_setting_is_ranked_once_every_seed_of_every_key_has_run():
+    records = m3s2("fast", [(800, 400.0), (800, 420.0)]) + m1s1("fast", [200, 220]) + m1s1("slow", [1, 1])
+    r = rule()
+    assert list(ranking.values(records, ["fast", "slow"], r, seeds=2)) == ["fast"]
+    assert "Not ranked yet (some seed of a key's task has not run): slow." in ranking.markdown(records, ["fast", "slow"], r, 2)
+    assert list(ranking.values(records[:1] + records[2:], ["fast"], r, seeds=2)) == []  # one M3S2 seed only
+
+
+def test_end_is_higher_first_and_ties_only_when_equal():
+    r = ranking.load_rule({"keys": ["M3S2 end"]}, TASKS, ["a", "b", "c"])
+    records = m3s2("a", [None, None], end=0.30) + m3s2("b", [None, None], end=0.31) + m3s2("c", [None, None], end=0.30)
+    assert ranking.rank(ranking.values(records, ["a", "b", "c"], r, 2), r) == [["b"], ["a", "c"]]
+
+
+@pytest.mark.parametrize("table, message", [
+    ({"keys": ["M3S2:0.4 minutes"]}, "must be 'SUBTASK:THRESHOLD seconds'"),
+    ({"keys": ["M3S2:0.4 end"]}, "must be 'SUBTASK:THRESHOLD seconds'"),
+    ({"keys": ["M3S2 seconds"]}, "must be 'SUBTASK:THRESHOLD seconds'"),
+    ({"keys": ["M3S2:0.5 seconds"]}, "names a task or threshold the sweep does not measure (M1S1:0.5,0.8, M3S2:0.25,0.4)"),
+    ({"keys": ["M2S2 end"]}, "names a task or threshold"),
+    ({"keys": []}, "keys must be a non-empty list"),
+    ({"keys": KEYS, "tie_within": 1.5}, "tie_within must be a number in [0, 1)"),
+    ({"keys": KEYS, "default_against": "nope"}, "default_against must be one of the settings (a2c, fast)"),
+    ({"keys": ["M3S2 end"], "default_against": "a2c"}, "it must be seconds or frames"),
+    ({"keys": KEYS, "by": "x"}, "[rank] by: not known"),
+    ("M3S2", "[rank] must be a table"),
+])
+def test_a_bad_rank_table_is_one_error_naming_what_is_wrong(table, message):
+    with pytest.raises(ValueError) as e:
+        ranking.load_rule(table, TASKS, ["a2c", "fast"])
+    assert message in str(e.value)
+
+
+def test_the_ppo_sweep_ranks_by_its_pre_registered_rule():
+    _, settings, _, r = sweep.load_sweep("lab/sweeps/ppo.toml")
+    assert [k.label for k in r.keys] == ["M3S2 40% (seconds)", "M1S1 80% (seconds)", "M3S2 40% (frames)", "M3S2 at the end"]
+    assert r.tie_within == 0.1 and r.default_against == "a2c" and "a2c" in [s.name for s in settings]
+
+
+def test_a_sweep_file_with_a_table_of_another_name_is_refused(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text("[sweep]\ntasks = ['M1S1:0.5']\n[settings.a]\n[rnak]\nkeys = ['M1S1:0.5 seconds']\n")
+    with pytest.raises(ValueError, match="rnak: not known; known: base, rank, settings, sweep"):
+        sweep.load_sweep(path)
