@@ -161,18 +161,30 @@ def progress(
 
 @lab_app.command()
 def findings(
-    folder: Annotated[Path, typer.Argument(help="A folder written by tscl experiment (its suites, each with analysis_plan.json).")],
+    folders: Annotated[list[Path], typer.Argument(metavar="FOLDER...", help="Folders written by tscl experiment (their suites, each with analysis_plan.json); several put their campaigns side by side.")],
+    name: Annotated[Optional[list[str]], typer.Option("--name", help="Column name of each FOLDER, in order (default: the folder's name).")] = None,
+    out: Annotated[Optional[Path], typer.Option("--out", help="With several folders, write the table to this file too.")] = None,
 ) -> None:
-    """Every suite's verdicts as its analysis plan says, one table (also written to FOLDER/findings.md)."""
+    """Every suite's verdicts as its analysis plan says, one table (also written to FOLDER/findings.md); with several FOLDERs, one column each."""
     from lab import suite_data, tables
 
     with CliError():
-        if not folder.is_dir():
-            raise FileNotFoundError(f"no such folder {folder}")
-        if not suite_data.suite_dirs(folder):
-            raise FileNotFoundError(f"no suite.json in {folder} or its subfolders: run tscl experiment first")
-        table = tables.findings_summary(folder)
-    (folder / "findings.md").write_text(table)
+        for folder in folders:
+            if not folder.is_dir():
+                raise FileNotFoundError(f"no such folder {folder}")
+            if not suite_data.suite_dirs(folder):
+                raise FileNotFoundError(f"no suite.json in {folder} or its subfolders: run tscl experiment first")
+        names = list(name or [f.name for f in folders])
+        if len(names) != len(folders):
+            raise ValueError(f"--name is given {len(names)} times for {len(folders)} folders: once per folder, or never")
+        if len(folders) == 1:
+            table = tables.findings_summary(folders[0])
+        else:
+            table = tables.findings_side_by_side(folders, names, out.parent if out else Path("."))
+    if len(folders) == 1:
+        (folders[0] / "findings.md").write_text(table)
+    elif out is not None:
+        out.write_text(table)
     typer.echo(table)
 
 

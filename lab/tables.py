@@ -173,12 +173,11 @@ def plan_commit(suite_dir: Path) -> str | None:
     return commits[-1] if commits else None
 
 
-def findings_summary(folder: Path) -> str:
-    """One table of every suite's planned verdicts below `folder` (the README's findings table)."""
-    lines = ["| suite | test | the paper says | effect on the primary metric [95% CI], Holm p | verdict | plan |",
-             "|---|---|---|---|---|---|"]
+def _findings_rows(folder: Path) -> list[dict]:
+    """Per planned test of every suite below `folder`, in suite order: suite, test, claim, effects, verdict, plan link."""
     from lab.suites import SUITES
 
+    rows = []
     for suite in sorted((load_suite(d) for d in suite_dirs(folder)), key=lambda x: SUITES.index(x["suite"])):
         suite_dir = Path(suite["dir"])
         plan = suite["plan"]
@@ -191,6 +190,36 @@ def findings_summary(folder: Path) -> str:
                 f"vs {side_name(c['than'], labels)}: {c['diff'].diff:+.3f} [{c['diff'].lo:+.3f}, {c['diff'].hi:+.3f}], "
                 f"p{stats.p_text(c['diff_holm'])}" if math.isfinite(c["diff"].p) else f"vs {side_name(c['than'], labels)}: n/a"
                 for c in r["comparisons"])
-            verdict = f"**{r['verdict']}**" + (" (exploratory)" if exploratory else "")
-            lines.append(f"| {suite['suite']} | {r['test'].name} | {r['test'].claim} | {effects} | {verdict} | {where} |")
+            rows.append({"suite": suite["suite"], "test": r["test"].name, "claim": r["test"].claim, "effects": effects,
+                         "verdict": f"**{r['verdict']}**" + (" (exploratory)" if exploratory else ""), "where": where})
+    return rows
+
+
+def findings_summary(folder: Path) -> str:
+    """One table of every suite's planned verdicts below `folder` (the README's findings table)."""
+    lines = ["| suite | test | the paper says | effect on the primary metric [95% CI], Holm p | verdict | plan |",
+             "|---|---|---|---|---|---|"]
+    for r in _findings_rows(folder):
+        lines.append(f"| {r['suite']} | {r['test']} | {r['claim']} | {r['effects']} | {r['verdict']} | {r['where']} |")
+    return "\n".join(lines) + "\n"
+
+
+def findings_side_by_side(folders: list[Path], names: list[str], base: Path) -> str:
+    """The findings of several campaigns (one per student), a column each: effect, verdict and plan per
+    planned test; plan links relative to `base` (where the table is written). A test a campaign has
+    not planned yet shows as "not run"."""
+    per = []
+    for folder in folders:
+        rows = _findings_rows(folder)
+        prefix = os.path.relpath(folder, base)
+        for r in rows:  # the plan link, from `base`
+            r["where"] = r["where"].replace("](", f"]({prefix}/", 1)
+        per.append({(r["suite"], r["test"]): r for r in rows})
+    keys = list(dict.fromkeys(k for rows in per for k in rows))
+    claims = {k: rows[k]["claim"] for rows in per for k in rows}
+    lines = ["| suite | test | the paper says | " + " | ".join(names) + " |", "|---|---|---|" + "---|" * len(names)]
+    for key in keys:
+        cells = [f"{rows[key]['effects']}: {rows[key]['verdict']} ({rows[key]['where']})" if key in rows else "not run"
+                 for rows in per]
+        lines.append(f"| {key[0]} | {key[1]} | {claims[key]} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -148,5 +148,21 @@ def test_plan_and_findings_commands(tmp_path):
     assert "| ordering | random=regular | a random order is comparable to the regular one |" in result.output
     assert "**opposite (they differ)**" in result.output and "[prospective, not committed](ordering/analysis_plan.json)" in result.output
     assert (tmp_path / "findings.md").read_text() == result.output.rstrip("\n") + "\n"
+    # A second campaign (another student) beside the first, one column each; a test it has not planned: "not run".
+    other = tmp_path / "other"
+    make_suite(other, "ordering", {"baseline": 0.5, "regular": 0.3, "anti": 0.2, "random": 0.3})
+    make_suite(tmp_path, "trajectory", {"baseline": 0.6, "A": 0.4, "B": 0.2, "C": 0.45})
+    runner.invoke(app, ["plan", "ordering", "--out", str(other), "--seeds", "4"])
+    both = runner.invoke(app, ["findings", str(tmp_path), str(other), "--name", "A2C", "--name", "PPO",
+                               "--out", str(tmp_path / "both.md")])
+    assert both.exit_code == 0, both.output
+    assert "| suite | test | the paper says | A2C | PPO |" in both.output
+    row = next(line for line in both.output.splitlines() if line.startswith("| ordering | anti>baseline |"))
+    assert row.count("[prospective, not committed](") == 2 and "(other/ordering/analysis_plan.json)" in row
+    assert "**reproduced**" in row.split(" | ")[-1]  # PPO's anti learns earliest: better than the baseline
+    assert next(line for line in both.output.splitlines() if line.startswith("| trajectory | A>baseline |")).endswith("| not run |")
+    assert (tmp_path / "both.md").read_text() == both.output.rstrip("\n") + "\n"
+    wrong = runner.invoke(app, ["findings", str(tmp_path), str(other), "--name", "A2C"])
+    assert wrong.exit_code == 2 and "--name is given 1 times for 2 folders" in wrong.output
     bad = runner.invoke(app, ["plan", "speed", "--out", str(tmp_path)])
     assert bad.exit_code == 2 and "suite must be one of" in bad.output
