@@ -190,21 +190,40 @@ def findings(
 
 @lab_app.command()
 def plot(
-    folder: Annotated[Path, typer.Argument(help="A folder written by tscl experiment (or one suite folder in it).")],
+    folders: Annotated[list[Path], typer.Argument(metavar="FOLDER...", help="A folder written by tscl experiment (or one suite folder in it); several: their campaigns side by side.")],
     policy: Annotated[str, typer.Option("--policy", help="Policy of the segments figure and the table: sampled (or sample) or greedy.")] = "sampled",
+    name: Annotated[Optional[list[str]], typer.Option("--name", help="With several folders: the panel name of each, in order (default: the folder's name).")] = None,
+    out: Annotated[Optional[Path], typer.Option("--out", help="With several folders: where SUITE_students.png goes, one per suite they all have.")] = None,
 ):
-    """Learning curves like the paper's figs. 4-7 and a results table (markdown) for each suite in FOLDER."""
+    """Learning curves like the paper's figs. 4-7 and a results table (markdown) for each suite in FOLDER; with several, each suite's curves a panel per folder."""
+    import json
+
     from lab import plots, suite_data
 
     with CliError():
         policy = {"sample": "sampled"}.get(policy, policy)  # the spelling of `tscl evaluate`
         if policy not in ("sampled", "greedy"):
             raise ValueError(f"--policy must be sampled or greedy, got {policy!r}")
-        if not folder.is_dir():
-            raise FileNotFoundError(f"no such folder {folder}")
-        found = suite_data.suite_dirs(folder)
-        if not found:
-            raise FileNotFoundError(f"no suite.json in {folder} or its subfolders: run tscl experiment first")
-    for suite_dir in found:
-        for path in plots.plot_suite(suite_dir, policy):
-            typer.echo(f"wrote {path}")
+        found = []
+        for folder in folders:
+            if not folder.is_dir():
+                raise FileNotFoundError(f"no such folder {folder}")
+            found.append(suite_data.suite_dirs(folder))
+            if not found[-1]:
+                raise FileNotFoundError(f"no suite.json in {folder} or its subfolders: run tscl experiment first")
+        names = list(name or [f.name for f in folders])
+        if len(folders) > 1 and (out is None or len(names) != len(folders)):
+            raise ValueError("with several folders give --out DIR, and --name once per folder or never")
+    if len(folders) == 1:
+        for suite_dir in found[0]:
+            for path in plots.plot_suite(suite_dir, policy):
+                typer.echo(f"wrote {path}")
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    by_suite = [{json.loads((d / "suite.json").read_text())["suite"]: d for d in dirs} for dirs in found]
+    out.mkdir(parents=True, exist_ok=True)
+    for suite in [s for s in by_suite[0] if all(s in b for b in by_suite)]:
+        loaded = [suite_data.load_suite(b[suite]) for b in by_suite]
+        typer.echo(f"wrote {plots.plot_students(loaded, names, out / f'{suite}_students.png', policy)}")

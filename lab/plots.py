@@ -12,6 +12,9 @@ Writes, next to suite.json:
   each subtask in each frame bin, pooled over seeds.
 - `<suite>_results.md`: the table of `lab.tables`.
 
+With several campaign folders (one per student), `plot_students` draws a suite's curves a panel
+per campaign (`<suite>_students.png`).
+
 The data come from `lab.suite_data`, the statistics from `lab.stats`; this module draws.
 """
 
@@ -64,11 +67,26 @@ def _curves(suite: dict, name: str, col: str) -> np.ndarray:
 
 
 
+def _draw_condition(ax, suite: dict, condition: dict, col: str, color) -> None:
+    """One condition's mean and 95% band over seeds of `col`, and a dashed line at its handover."""
+    curves = _curves(suite, condition["name"], col)
+    if not len(curves):
+        return
+    grid = _grid(suite)
+    mean, lo, hi = stats.band(curves)
+    ax.plot(grid, mean, color=color, label=f"{condition['label']} (n={len(curves)})")
+    # success and return lie in [0, 1]
+    ax.fill_between(grid, np.clip(lo, 0, 1), np.clip(hi, 0, 1), color=color, alpha=0.15, linewidth=0)
+    h = handover(suite, condition["name"])
+    if h is not None:
+        ax.axvline(h, color=color, linestyle="--", linewidth=1)
+
+
 def plot_curves(suite: dict, path: Path) -> Path:
     import matplotlib
     import matplotlib.pyplot as plt
 
-    colors, target, grid = _colors(suite), suite["target"], _grid(suite)
+    colors, target = _colors(suite), suite["target"]
     manual = [c for c in suite["conditions"] if _first_segments(suite, c["name"])]
     fig = plt.figure(figsize=(12, 8 + 0.25 * len(manual)))
     gs = fig.add_gridspec(3, 2, height_ratios=[3, 3, 0.3 + 0.25 * len(manual)], hspace=0.35)
@@ -77,16 +95,7 @@ def plot_curves(suite: dict, path: Path) -> Path:
             ax = fig.add_subplot(gs[i, j])
             col = f"eval/{target}/{metric}_{policy}"
             for c in suite["conditions"]:
-                curves = _curves(suite, c["name"], col)
-                if not len(curves):
-                    continue
-                mean, lo, hi = stats.band(curves)
-                lo, hi = np.clip(lo, 0, 1), np.clip(hi, 0, 1)  # success and return lie in [0, 1]
-                ax.plot(grid, mean, color=colors[c["name"]], label=f"{c['label']} (n={len(curves)})")
-                ax.fill_between(grid, lo, hi, color=colors[c["name"]], alpha=0.15, linewidth=0)
-                h = handover(suite, c["name"])
-                if h is not None:
-                    ax.axvline(h, color=colors[c["name"]], linestyle="--", linewidth=1)
+                _draw_condition(ax, suite, c, col, colors[c["name"]])
             ax.set_title(f"{target} {metric}, {policy} policy (held-out seeds)")
             frames_axis(ax, suite["budget"])
             ax.set_ylabel(f"{metric} rate" if metric == "success" else "mean return")
@@ -193,6 +202,28 @@ def plot_teacher(suite: dict, path: Path) -> Path | None:
         fig.colorbar(im, ax=ax, fraction=0.03, label="share")
     axes[-1, 0].set_xlabel("learner frames")
     fig.tight_layout()
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def plot_students(suites: list[dict], names: list[str], path: Path, policy: str = "sampled") -> Path:
+    """One suite's target-task success curves for several campaigns (students), a panel each on the
+    same axes, each condition in the same colour in every panel."""
+    import matplotlib.pyplot as plt
+
+    colors = _colors(suites[0])
+    fig, axes = plt.subplots(1, len(suites), figsize=(6 * len(suites), 4.5), sharey=True, squeeze=False)
+    for ax, suite, name in zip(axes[0], suites, names):
+        for c in suite["conditions"]:
+            # A condition only this campaign has (an extra one) gets a colour of its own.
+            _draw_condition(ax, suite, c, f"eval/{suite['target']}/success_{policy}", colors.get(c["name"], "tab:brown"))
+        ax.set_title(f"{name}: {suite['target']} success, {policy} policy")
+        frames_axis(ax, suite["budget"])
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left")
+    axes[0][0].set_ylabel("success rate (held-out seeds)")
+    fig.suptitle(f"suite {suites[0]['suite']}: mean and 95% interval over seeds; dashed: target training begins")
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path

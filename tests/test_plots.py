@@ -175,6 +175,19 @@ def test_tscl_plot_finds_every_suite_in_a_folder(tmp_path):
     assert result.exit_code == 0 and "ordering" not in result.output
 
 
+def test_tscl_plot_of_two_campaigns_draws_each_suite_they_share_a_panel_each(tmp_path):
+    a2c, ppo = tmp_path / "a2c", tmp_path / "ppo"
+    make_suite(a2c, "ordering", {"baseline": 0.6, "regular": 0.3, "anti": 0.5, "random": 0.35}, seeds=2)
+    make_suite(a2c, "trajectory", {"baseline": 0.6, "A": 0.4, "B": 0.3, "C": 0.45}, seeds=2)
+    make_suite(ppo, "ordering", {"baseline": 0.4, "regular": 0.2, "anti": 0.3, "random": 0.25}, seeds=2)
+    result = CliRunner().invoke(app, ["plot", str(a2c), str(ppo), "--name", "A2C", "--name", "PPO", "--out", str(tmp_path / "both")])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "both" / "ordering_students.png").read_bytes()[:8] == PNG
+    assert not (tmp_path / "both" / "trajectory_students.png").exists()  # PPO has no trajectory suite
+    result = CliRunner().invoke(app, ["plot", str(a2c), str(ppo)])
+    assert result.exit_code == 2 and "with several folders give --out DIR" in result.output
+
+
 @pytest.mark.parametrize("args, message", [
     (["/nonexistent"], "no such folder"),
     ([".", "--policy", "best"], "--policy must be sampled or greedy"),
