@@ -60,6 +60,7 @@ def bench_learner(
     frames_per_env: Annotated[int, typer.Option(help="Steps per environment in a recorded rollout.")] = 5,
     mode: Annotated[Optional[list[str]], typer.Option("--mode", help="sync, pipelined or async (repeatable; default all).")] = None,
     algo: Annotated[str, typer.Option(help="The learner's algorithm: a2c or ppo (with its defaults).")] = "a2c",
+    profile: Annotated[Optional[Path], typer.Option("--profile", help="Folder for the learner's cProfile stats (one file per mode and repeat); the top functions of each mode's first are printed. Profiling slows the learner: its frames/s are not the ceiling.")] = None,
 ) -> None:
     """The learner's maximum consumption rate, fed pre-recorded trajectories over zenoh (no workers)."""
     from lab import bench_learner as bench
@@ -67,10 +68,14 @@ def bench_learner(
 
     with CliError():
         cfg = bench.BenchLearnerConfig(subtask=subtask, frames=frames, repeats=repeats, envs=envs,
-                                       frames_per_env=frames_per_env, algo=algo, **({"modes": tuple(mode)} if mode else {}))
+                                       frames_per_env=frames_per_env, algo=algo, profile=as_str(profile),
+                                       **({"modes": tuple(mode)} if mode else {}))
     load = report.Load()
     results = bench.run(cfg)
     report.show(bench.tables(results, cfg, load.text()))
+    for m in cfg.modes if profile is not None else ():
+        path = bench.profile_path(cfg, m, 0)
+        typer.echo(f"{m}: {path}\n{bench.profile_top(path)}")
 
 
 @bench_app.command("worker")

@@ -47,6 +47,8 @@ class BenchLearnerConfig:
     """Replays in flight ahead of the learner's version."""
     algo: str = "a2c"
     """The learner's algorithm, a2c or ppo (its defaults: PPO's epochs of minibatches over each batch)."""
+    profile: str | None = None
+    """Folder for the learner's cProfile stats, one file per mode and repeat (None: no profiling)."""
 
     def __post_init__(self) -> None:
         from common.env.subtasks import DEFAULT_GRID
@@ -81,8 +83,8 @@ def record(cfg: BenchLearnerConfig) -> list[messages.Trajectory]:
     return out
 
 
-def measure(cfg: BenchLearnerConfig, recorded: list[messages.Trajectory], mode: str) -> dict[str, float]:
-    """One learner process fed replays until it has trained on cfg.frames frames."""
+def measure(cfg: BenchLearnerConfig, recorded: list[messages.Trajectory], mode: str, repeat: int = 0) -> dict[str, float]:
+    """One learner process fed replays until it has trained on cfg.frames frames (under cProfile with cfg.profile)."""
     endpoint = free_endpoint()
     run = "benchlearner"
     with tempfile.TemporaryDirectory() as tmp, open_session(ZenohOptions(mode="router", listen=(endpoint,))) as session:
@@ -97,8 +99,9 @@ def measure(cfg: BenchLearnerConfig, recorded: list[messages.Trajectory], mode: 
 
         session.declare_subscriber(topics.weights(run), on_weights)
         pub = reliable_publisher(session, topics.trajectories(run, "replay"))
+        profiled = [] if cfg.profile is None else ["-m", "cProfile", "-o", str(profile_path(cfg, mode, repeat))]
         learner = subprocess.Popen(
-            [sys.executable, "-m", "cli", "learner", "--connect", endpoint, "--run", run, "--run-dir", tmp,
+            [sys.executable, *profiled, "-m", "cli", "learner", "--connect", endpoint, "--run", run, "--run-dir", tmp,
              "--mode", mode, "--algo", cfg.algo, "--frames", str(cfg.frames)],
             cwd=Path(__file__).resolve().parents[1], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
@@ -134,10 +137,26 @@ def measure(cfg: BenchLearnerConfig, recorded: list[messages.Trajectory], mode: 
 def run(cfg: BenchLearnerConfig) -> dict[str, dict[str, float]]:
     recorded = record(cfg)
     results: dict[str, list[dict]] = {m: [] for m in cfg.modes}
-    for _ in range(cfg.repeats):
+    if cfg.profile is not None:
+        Path(cfg.profile).mkdir(parents=True, exist_ok=True)
+    for repeat in range(cfg.repeats):
         for mode in cfg.modes:
-            results[mode].append(measure(cfg, recorded, mode))
+            results[mode].append(measure(cfg, recorded, mode, repeat))
     return {m: {k: statistics.median(r[k] for r in rs) for k in rs[0]} for m, rs in results.items()}
+
+
+def profile_path(cfg: BenchLearnerConfig, mode: str, repeat: int) -> Path:
+    return Path(cfg.profile) / f"learner-{cfg.algo}-{mode}-{repeat}.prof"
+
+
+def profile_top(path: Path, n: int = 15) -> str:
+    """The `n` functions of a cProfile file that took the most time of their own."""
+    import io
+    import pstats
+
+    text = io.StringIO()
+    pstats.Stats(str(path), stream=text).sort_stats("tottime").print_stats(n)
+    return text.getvalue()
 
 
 def tables(results: dict[str, dict[str, float]], cfg: BenchLearnerConfig, load: str):

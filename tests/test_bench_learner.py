@@ -1,8 +1,10 @@
 """`tscl bench learner` feeds recorded rollouts to a real learner process and reports its rate."""
 
+import pstats
+
 import pytest
 
-from lab.bench_learner import BenchLearnerConfig, record, run
+from lab.bench_learner import BenchLearnerConfig, profile_path, profile_top, record, run
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(180)]
 
@@ -18,10 +20,15 @@ def test_learner_consumes_replayed_rollouts_in_every_mode():
         assert results[mode]["updates"] == results[mode]["frames"] // 32
 
 
-def test_a_ppo_learner_is_fed_the_same_way():
-    cfg = BenchLearnerConfig(envs=4, frames_per_env=8, rollouts=2, frames=640, repeats=1, modes=("sync",), algo="ppo")
+def test_a_ppo_learner_is_fed_the_same_way_and_profiled_on_request(tmp_path):
+    cfg = BenchLearnerConfig(envs=4, frames_per_env=8, rollouts=2, frames=640, repeats=1, modes=("sync",), algo="ppo",
+                             profile=str(tmp_path / "prof"))
     r = run(cfg)["sync"]
     assert r["frames"] >= 640 and r["updates"] == r["frames"] // 32 and r["fps"] > 0
+    path = profile_path(cfg, "sync", 0)
+    # The learner's own process, its PPO update among what it ran.
+    assert any(f.endswith("common/rl/ppo.py") and name == "update" for f, _, name in pstats.Stats(str(path)).stats)
+    assert "tottime" in profile_top(path)
 
 
 def test_bad_settings_are_refused():
