@@ -66,6 +66,16 @@ def client(config: Path, endpoint: str, timeout_s: float = 3.0):
     return open_session(ZenohOptions(mode="client", connect=(endpoint,), config_file=str(config), connect_timeout_s=timeout_s))
 
 
+REFUSED_S = 1.0
+"""How long a client that must be refused tries (it fails by this timeout): a TLS client accepted on
+loopback is in within about 0.1 s (the deploy-config test's four roles take 0.5 s)."""
+
+
+def refused(config: Path, endpoint: str) -> None:
+    with pytest.raises(ConnectionError):
+        client(config, endpoint, REFUSED_S)
+
+
 def role(name: str, certs: Path, tmp_path: Path, **replace: str) -> Path:
     return materialize(name, certs, tmp_path, replace=replace)
 
@@ -99,8 +109,7 @@ def test_mtls_refuses_a_client_certificate_from_another_ca(certs, tmp_path, tls_
     rogue = role("worker", certs, tmp_path, **{f"{certs}/worker.key": f"{certs}/other-worker.key",
                                                f"{certs}/worker.pem": f"{certs}/other-worker.pem"})
     with router(certs, tmp_path, tls_endpoint, "router-mtls"):
-        with pytest.raises(ConnectionError):
-            client(rogue, tls_endpoint)
+        refused(rogue, tls_endpoint)
         with client(role("worker", certs, tmp_path), tls_endpoint):  # same password, right certificate: in
             pass
 
@@ -108,15 +117,13 @@ def test_mtls_refuses_a_client_certificate_from_another_ca(certs, tmp_path, tls_
 def test_mtls_refuses_a_client_without_a_certificate(certs, tmp_path, tls_endpoint):
     no_cert = role("worker", certs, tmp_path, **{"enable_mtls: true": "enable_mtls: false"})
     with router(certs, tmp_path, tls_endpoint, "router-mtls"):
-        with pytest.raises(ConnectionError):
-            client(no_cert, tls_endpoint)
+        refused(no_cert, tls_endpoint)
 
 
 def test_a_client_refuses_a_router_certified_by_another_ca(certs, tmp_path, tls_endpoint):
     wrong_ca = role("worker", certs, tmp_path, **{f"{certs}/ca.pem": f"{certs}/other-ca.pem"})
     with router(certs, tmp_path, tls_endpoint):
-        with pytest.raises(ConnectionError):
-            client(wrong_ca, tls_endpoint)
+        refused(wrong_ca, tls_endpoint)
 
 
 @pytest.mark.parametrize("password", ["wrong-password", None])
@@ -124,15 +131,13 @@ def test_a_wrong_or_missing_password_is_refused(certs, tmp_path, tls_endpoint, p
     good = 'usrpwd: { user: "worker", password: "worker-change-me" }'
     bad = f'usrpwd: {{ user: "worker", password: "{password}" }}' if password else "usrpwd: {}"
     with router(certs, tmp_path, tls_endpoint):
-        with pytest.raises(ConnectionError):
-            client(role("worker", certs, tmp_path, **{good: bad}), tls_endpoint)
+        refused(role("worker", certs, tmp_path, **{good: bad}), tls_endpoint)
 
 
 def test_another_roles_password_under_a_worker_name_is_refused(certs, tmp_path, tls_endpoint):
     swapped = role("worker", certs, tmp_path, **{'password: "worker-change-me"': 'password: "learner-change-me"'})
     with router(certs, tmp_path, tls_endpoint):
-        with pytest.raises(ConnectionError):
-            client(swapped, tls_endpoint)
+        refused(swapped, tls_endpoint)
 
 
 # --------------------------------------------------------------------------- access control
