@@ -113,11 +113,13 @@ def measure(cfg: BenchLearnerConfig, recorded: list[messages.Trajectory], mode: 
                     version = state["version"]
                 if version < 0 or version <= sent_for:
                     continue
+                # A pipelined worker keeps one rollout in flight: the next one, made with the newest
+                # weights, waits in the learner's inbox while it trains (one version old by then), so
+                # one goes for each version trained (and one more at the start).
+                ahead = {"async": cfg.window, "pipelined": version - sent_for + (sent_for < 0)}.get(mode, 1)
                 t0 = t0 or time.monotonic()
-                for _ in range(cfg.window if mode == "async" else 1):
-                    # pipelined rounds train rollouts one version old, as its workers send them
-                    made_with = max(0, version - 1) if mode == "pipelined" else version
-                    traj = dataclasses.replace(recorded[seq % len(recorded)], seq=seq, policy_version=made_with)
+                for _ in range(ahead):
+                    traj = dataclasses.replace(recorded[seq % len(recorded)], seq=seq, policy_version=version)
                     pub.put(messages.encode(traj))
                     seq += 1
                 sent_for = version
