@@ -40,7 +40,9 @@ EVAL_POINTS = 20
 TEACHERS = ("online", "window", "sampling", "uniform")
 TSCL_MINECRAFT = {"window_frames": 10_000, "alpha": 1.0, "epsilon": 0.1, "use_abs": True}
 """The window teacher as Matiisen et al.'s code ran it on Minecraft: the slope over the last 10,000
-timesteps (scaled like every frame count), taken as Q itself, epsilon-greedy (0.1) on |Q|."""
+timesteps (scaled like every frame count), taken as Q itself, epsilon-greedy (0.1) on |Q|. Their
+timesteps were each runner's own (two runners by default), these are the learner's frames, so
+the window here is about half of theirs in frames trained."""
 
 
 @dataclass(frozen=True)
