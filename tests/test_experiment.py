@@ -363,9 +363,10 @@ def test_a_run_stopped_then_killed_mid_way_ends_like_an_uncut_one(procs, tmp_pat
     # Stopped once with SIGTERM (tscl up checkpoints), then killed: a session's end kills every
     # process at once, so SIGKILL to the whole tree (experiment, tscl up, router, learner,
     # workers, teacher, evaluator); each time the same command again.
+    # An uncut run of it ends at exactly 10,000 frames (one worker of 4 envs trains 20 frames a round)
+    # with an evaluation at each 500-frame mark and the A schedule's decisions: so must this one.
     args = ["trajectory", "--scale", "0.002", "--seeds", "1", "--workers", "1", "--envs-per-worker", "4",
             "--eval-episodes", "2", "--final-episodes", "2", "--only", "A", "--no-plot"]
-    uncut = procs.start("experiment", *args, "--out", str(tmp_path / "uncut"), name="uncut")
     run = tmp_path / "cut" / "trajectory" / "A-s0"
     p = procs.start("experiment", *args, "--out", str(tmp_path / "cut"), name="first")
     for frames, sig in ((2000, signal.SIGTERM), (6000, signal.SIGKILL)):
@@ -378,22 +379,14 @@ def test_a_run_stopped_then_killed_mid_way_ends_like_an_uncut_one(procs, tmp_pat
         assert (run / "checkpoint.pt").exists() and not run_state.finished(run, 10_000)
         p = procs.start("experiment", *args, "--out", str(tmp_path / "cut"), name=f"after-{sig.name}")
     assert p.wait(200) == 0, procs.log(p)
-    assert uncut.wait(60) == 0, procs.log(uncut)
     assert "resuming" in procs.log(p) and (run / "logs" / "learner.log").read_text().count("resumed from") == 2
     assert not any((run / "eval_pending").iterdir())
-    ref = tmp_path / "uncut" / "trajectory" / "A-s0"
-
-    def eval_points(run_dir):
-        # Each mark (every 500 frames) is evaluated on the first weights at or past it that the
-        # evaluator sees, which may be a round late in either run: compare the marks.
-        return [int(r.split(",")[0]) // 500 for r in (run_dir / "eval.csv").read_text().splitlines()[1:]]
-
-    def summary(run_dir):
-        return json.loads((run_dir / "summary.json").read_text())
-
-    assert eval_points(run) == eval_points(ref) == list(range(21)), (eval_points(run), eval_points(ref))
-    assert summary(run)["frames"] == summary(ref)["frames"] >= 10_000
-    assert json.loads((run / run_folder.FINAL_EVAL).read_text())["frames"] == summary(ref)["frames"]
+    # Each mark (every 500 frames) is evaluated on the first weights at or past it that the
+    # evaluator sees, which may be a round late: compare the marks.
+    marks = [int(r.split(",")[0]) // 500 for r in (run / "eval.csv").read_text().splitlines()[1:]]
+    assert marks == list(range(21)), marks
+    assert json.loads((run / "summary.json").read_text())["frames"] == 10_000
+    assert json.loads((run / run_folder.FINAL_EVAL).read_text())["frames"] == 10_000
     # The curriculum after the kill is the one of the uncut run: the same subtask at every frame.
     decisions = [json.loads(line) for line in (run / "teacher_decisions.jsonl").read_text().splitlines()]
     a = ["M1S1", "M2S1", "M3S1", "M3S2", "M3S3"]  # 1,000 frames each, then the target

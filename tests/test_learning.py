@@ -38,7 +38,9 @@ def random_policy_success(episodes: int) -> float:
 
 
 # PPO learns more per frame early on M1S1 (about 40% training success at 60K frames, against A2C's 24%).
-@pytest.mark.parametrize("algo, mode, frames", [("a2c", "sync", 200_000), ("ppo", "sync", 100_000), ("ppo", "pipelined", 100_000)])
+# A2C's held-out success on M1S1 is about 35% at 100K frames and 44% at 200K (the PPO sweep's a2c run): 150K
+# keeps the test's margin (z > 3.1 needs about 26% against random's 15%).
+@pytest.mark.parametrize("algo, mode, frames", [("a2c", "sync", 150_000), ("ppo", "sync", 100_000), ("ppo", "pipelined", 100_000)])
 def test_trained_policy_beats_random_on_unseen_seeds(procs, endpoint, tmp_path, algo, mode, frames):
     run_dir = tmp_path / "run"
     up = procs.start("up", "--listen", endpoint, "--run-dir", str(run_dir), "--subtask", "M1S1", "--frames", str(frames),
