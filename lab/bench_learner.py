@@ -62,6 +62,8 @@ class BenchLearnerConfig:
                 raise ValueError(f"bench.modes must be among {', '.join(MODES)}, got {m!r}")
         if self.algo not in ALGOS:
             raise ValueError(f"bench.algo must be one of {', '.join(ALGOS)}, got {self.algo!r}")
+        if self.profile is not None and Path(self.profile).is_file():
+            raise ValueError(f"bench.profile must be a folder, got the file {self.profile}")
 
 
 def record(cfg: BenchLearnerConfig) -> list[messages.Trajectory]:

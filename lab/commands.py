@@ -177,6 +177,8 @@ def findings(
         names = list(name or [f.name for f in folders])
         if len(names) != len(folders):
             raise ValueError(f"--name is given {len(names)} times for {len(folders)} folders: once per folder, or never")
+        if out is not None and not out.parent.is_dir():
+            raise FileNotFoundError(f"--out {out}: no such folder {out.parent}")
         if len(folders) == 1:
             table = tables.findings_summary(folders[0])
         else:

@@ -36,3 +36,5 @@ def test_bad_settings_are_refused():
         BenchLearnerConfig(modes=("fast",))
     with pytest.raises(ValueError, match="bench.algo must be one of a2c, ppo"):
         BenchLearnerConfig(algo="sarsa")
+    with pytest.raises(ValueError, match="bench.profile must be a folder"):
+        BenchLearnerConfig(profile=__file__)

@@ -164,5 +164,7 @@ def test_plan_and_findings_commands(tmp_path):
     assert (tmp_path / "both.md").read_text() == both.output.rstrip("\n") + "\n"
     wrong = runner.invoke(app, ["findings", str(tmp_path), str(other), "--name", "A2C"])
     assert wrong.exit_code == 2 and "--name is given 1 times for 2 folders" in wrong.output
+    nowhere = runner.invoke(app, ["findings", str(tmp_path), str(other), "--out", str(tmp_path / "no" / "f.md")])
+    assert nowhere.exit_code == 2 and "no such folder" in nowhere.output and "Traceback" not in nowhere.output
     bad = runner.invoke(app, ["plan", "speed", "--out", str(tmp_path)])
     assert bad.exit_code == 2 and "suite must be one of" in bad.output
