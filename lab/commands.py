@@ -163,7 +163,7 @@ def progress(
 def findings(
     folders: Annotated[list[Path], typer.Argument(metavar="FOLDER...", help="Folders written by tscl experiment (their suites, each with analysis_plan.json); several put their campaigns side by side.")],
     name: Annotated[Optional[list[str]], typer.Option("--name", help="Column name of each FOLDER, in order (default: the folder's name).")] = None,
-    out: Annotated[Optional[Path], typer.Option("--out", help="With several folders, write the table to this file too.")] = None,
+    out: Annotated[Optional[Path], typer.Option("--out", help="Write the table to this file too.")] = None,
 ) -> None:
     """Every suite's verdicts as its analysis plan says, one table (also written to FOLDER/findings.md); with several FOLDERs, one column each."""
     from lab import suite_data, tables
@@ -185,7 +185,7 @@ def findings(
             table = tables.findings_side_by_side(folders, names, out.parent if out else Path("."))
     if len(folders) == 1:
         (folders[0] / "findings.md").write_text(table)
-    elif out is not None:
+    if out is not None:
         out.write_text(table)
     typer.echo(table)
 
@@ -216,6 +216,8 @@ def plot(
         names = list(name or [f.name for f in folders])
         if len(folders) > 1 and (out is None or len(names) != len(folders)):
             raise ValueError("with several folders give --out DIR, and --name once per folder or never")
+        if len(folders) == 1 and (out is not None or name):
+            raise ValueError("--out and --name are for several folders; one folder's figures go into it")
     if len(folders) == 1:
         for suite_dir in found[0]:
             for path in plots.plot_suite(suite_dir, policy):

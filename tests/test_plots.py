@@ -186,6 +186,8 @@ def test_tscl_plot_of_two_campaigns_draws_each_suite_they_share_a_panel_each(tmp
     assert not (tmp_path / "both" / "trajectory_students.png").exists()  # PPO has no trajectory suite
     result = CliRunner().invoke(app, ["plot", str(a2c), str(ppo)])
     assert result.exit_code == 2 and "with several folders give --out DIR" in result.output
+    result = CliRunner().invoke(app, ["plot", str(a2c), "--out", str(tmp_path / "both")])
+    assert result.exit_code == 2 and "--out and --name are for several folders" in result.output
 
 
 @pytest.mark.parametrize("args, message", [
