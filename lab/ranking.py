@@ -3,16 +3,19 @@
     [rank]
     keys = ["M3S2:0.4 seconds", "M1S1:0.8 seconds", "M3S2:0.4 frames", "M3S2 end"]
     tie_within = 0.10             # relative: 110 s ties with 100 s
-    default_against = "a2c"       # optional: the per-seed test of the best against this setting
+    default_against = "a2c"       # optional: the test of the best against this setting
+    margin = 0.05                 # with a success key first: how much the best must beat it by
 
-Each key is a median over the seeds: "SUBTASK:THRESHOLD seconds" or "... frames" to reach the
-threshold (lower is better; a median that is a miss is slower than any time reached, and two
-misses tie), or "SUBTASK end", the success of the last evaluation (higher is better, ties only
-when equal). Settings are sorted by the first key; a run of settings within `tie_within` of the
-best of them (or all missing) ties, and is sorted by the next key the same way, and so on. A
-setting is ranked once every seed of every key's task has run. With `default_against`, the best
-setting's first key is compared with that setting's on each seed: "sooner on every seed" is
-what a sweep file can name as the condition for a new default.
+A key is "SUBTASK:THRESHOLD seconds" or "... frames" to reach the threshold, the median over
+the seeds (lower is better; a median that is a miss is slower than any time reached, and two
+misses tie); "SUBTASK end", the median success of the last evaluation; or "SUBTASK last5", the
+mean over the seeds of the success at the last five evaluations (success keys: higher is
+better, ties only when equal). Settings are sorted by the first key; a run of settings within
+`tie_within` of the best of them (or all missing) ties on a time key, and is sorted by the
+next key the same way, and so on. A setting is ranked once every seed of every key's task has
+run. With `default_against`, the best setting's first key is compared with that setting's: a
+time key on each seed ("sooner on every seed"), a success key by `margin` ("at least margin
+higher"), what a sweep file can name as its condition for a new default or a new student.
 """
 
 from __future__ import annotations
@@ -21,21 +24,31 @@ from dataclasses import dataclass
 
 from lab.bench_learn import _median
 
-WHATS = ("seconds", "frames", "end")
+TIMES = ("seconds", "frames")
+SUCCESSES = ("end", "last5")
+WHATS = TIMES + SUCCESSES
+LAST = 5
+"""Evaluation points a "last5" key averages."""
 
 
 @dataclass(frozen=True)
 class Key:
     subtask: str
     threshold: float | None
-    """None for "end"."""
+    """None for a success key."""
     what: str
 
     @property
     def label(self) -> str:
         if self.what == "end":
             return f"{self.subtask} at the end"
+        if self.what == "last5":
+            return f"{self.subtask} last {LAST} (mean)"
         return f"{self.subtask} {self.threshold:.0%} ({self.what})"
+
+    @property
+    def higher_is_better(self) -> bool:
+        return self.what in SUCCESSES
 
 
 @dataclass(frozen=True)
@@ -43,12 +56,13 @@ class Rule:
     keys: tuple[Key, ...]
     tie_within: float
     default_against: str | None = None
+    margin: float = 0.0
 
 
 def parse_key(text: str, tasks: dict[str, tuple[float, ...]]) -> Key:
     """'M3S2:0.4 seconds' or 'M3S2 end' -> Key; ValueError naming what is wrong. `tasks`: the
     sweep's thresholds by subtask (a key must name one it measures)."""
-    form = "'SUBTASK:THRESHOLD seconds', 'SUBTASK:THRESHOLD frames' or 'SUBTASK end'"
+    form = "'SUBTASK:THRESHOLD seconds', 'SUBTASK:THRESHOLD frames', 'SUBTASK end' or 'SUBTASK last5'"
     what, subtask, threshold = None, None, None
     parts = text.split() if isinstance(text, str) else []
     if len(parts) == 2 and parts[1] in WHATS:
@@ -58,7 +72,7 @@ def parse_key(text: str, tasks: dict[str, tuple[float, ...]]) -> Key:
             threshold = float(t) if colon else None
         except ValueError:
             what = None
-        if (what == "end") != (threshold is None):
+        if (what in SUCCESSES) != (threshold is None):
             what = None
     if what is None:
         raise ValueError(f"[rank] keys: {text!r} must be {form}")
@@ -74,9 +88,9 @@ def load_rule(table, tasks: dict[str, tuple[float, ...]], settings: list[str]) -
         return None
     if not isinstance(table, dict):
         raise ValueError(f"[rank] must be a table, e.g. [rank] keys = [\"M1S1:0.8 seconds\"]; got {table!r}")
-    unknown = set(table) - {"keys", "tie_within", "default_against"}
+    unknown = set(table) - {"keys", "tie_within", "default_against", "margin"}
     if unknown:
-        raise ValueError(f"[rank] {', '.join(sorted(unknown))}: not known; known: default_against, keys, tie_within")
+        raise ValueError(f"[rank] {', '.join(sorted(unknown))}: not known; known: default_against, keys, margin, tie_within")
     keys = table.get("keys")
     if not isinstance(keys, list) or not keys:
         raise ValueError(f"[rank] keys must be a non-empty list of keys, got {keys!r}")
@@ -86,9 +100,13 @@ def load_rule(table, tasks: dict[str, tuple[float, ...]], settings: list[str]) -
     against = table.get("default_against")
     if against is not None and against not in settings:
         raise ValueError(f"[rank] default_against must be one of the settings ({', '.join(settings)}), got {against!r}")
-    rule = Rule(tuple(parse_key(k, tasks) for k in keys), float(tie), against)
-    if rule.keys[0].what == "end" and against is not None:
-        raise ValueError("[rank] default_against compares the first key's times: it must be seconds or frames")
+    margin = table.get("margin", 0.0)
+    if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not 0 <= margin < 1:
+        raise ValueError(f"[rank] margin must be a number in [0, 1), got {margin!r}")
+    rule = Rule(tuple(parse_key(k, tasks) for k in keys), float(tie), against, float(margin))
+    if margin and (against is None or not rule.keys[0].higher_is_better):
+        raise ValueError("[rank] margin is how much the best must beat default_against on a success key (end or "
+                         "last5) ranked first; a time key is tested seed by seed, without one")
     return rule
 
 
@@ -96,6 +114,9 @@ def seed_value(record: dict, key: Key) -> float | None:
     """One run's value of `key` (None: the threshold was not reached)."""
     if key.what == "end":
         return record["evals"][-1][2] if record["evals"] else 0.0
+    if key.what == "last5":  # None for a run with fewer evaluations
+        last = [success for _, _, success in record["evals"][-LAST:]]
+        return sum(last) / LAST if len(last) == LAST else None
     hit = record["reached"].get(f"{key.threshold:g}")
     return None if hit is None else hit[0 if key.what == "frames" else 1]
 
@@ -109,21 +130,27 @@ def values(records: list[dict], settings: list[str], rule: Rule, seeds: int) -> 
             mine = [r for r in records if r["setting"] == name and r["subtask"] == key.subtask]
             if len({r["seed"] for r in mine}) < seeds:
                 break
-            row[key] = _median([seed_value(r, key) for r in mine])
+            got = [seed_value(r, key) for r in mine]
+            if key.what == "last5":
+                if None in got:
+                    break  # a run without five evaluations: not comparable
+                row[key] = sum(got) / len(got)
+            else:
+                row[key] = _median(got)
         else:
             out[name] = row
     return out
 
 
 def _sort_key(value: float | None, key: Key) -> tuple:
-    if key.what == "end":
+    if key.higher_is_better:
         return (0, -value)
     return (value is None, value or 0.0)
 
 
 def _ties(a: float | None, b: float | None, key: Key, tie_within: float) -> bool:
     """Whether `b` (sorted after the leader `a`) ties with it."""
-    if key.what == "end":
+    if key.higher_is_better:
         return a == b
     if a is None or b is None:
         return a is None and b is None
@@ -170,7 +197,7 @@ def sooner(a: float | None, b: float | None) -> bool:
 
 
 def _fmt(v: float | None, key: Key) -> str:
-    if key.what == "end":
+    if key.higher_is_better:
         return f"{v:.1%}"
     if v is None:
         return "not reached"
@@ -200,6 +227,13 @@ def markdown(records: list[dict], settings: list[str], rule: Rule, seeds: int) -
         key = rule.keys[0]
         if best == rule.default_against:
             lines += ["", f"The best is {best} itself."]
+        elif key.higher_is_better:
+            a, b = vals[best][key], vals[rule.default_against][key]
+            verdict = a >= b + rule.margin
+            lines += ["", f"Best ({best}) against {rule.default_against} on {key.label}: {_fmt(a, key)} against "
+                      f"{_fmt(b, key)} ({(a - b) * 100:+.1f} points; the rule asks at least {rule.margin * 100:+.1f}): "
+                      f"**{'yes' if verdict else 'no'}**."
+                      + (" (The best is tied with others after every key.)" if len(groups[0]) > 1 else "")]
         else:
             test = default_test(records, best, rule, seeds)
             each = "; ".join(f"seed {s}: {_fmt(a, key)} against {_fmt(b, key)}" for s, a, b in test)

@@ -75,6 +75,28 @@ def test_end_is_higher_first_and_ties_only_when_equal():
     assert ranking.rank(ranking.values(records, ["a", "b", "c"], r, 2), r) == [["b"], ["a", "c"]]
 
 
+def curve(setting, seed, successes):
+    """An M3S2 run with these evaluations (every 250K frames), never reaching 40%."""
+    return {"setting": setting, "subtask": "M3S2", "seed": seed, "reached": {"0.25": None, "0.4": None},
+            "evals": [[250_000 * (i + 1), 60.0 * (i + 1), x] for i, x in enumerate(successes)]}
+
+
+def test_last5_is_the_mean_of_each_seeds_last_five_points_and_the_student_must_win_by_the_margin():
+    r = ranking.load_rule({"keys": ["M3S2 last5", "M3S2 end"], "default_against": "a2c", "margin": 0.05}, TASKS,
+                          ["a2c", "ppo", "short"])
+    records = [curve("a2c", 0, [0.1, 0.2, 0.2, 0.2, 0.2, 0.2]), curve("a2c", 1, [0.2, 0.3, 0.3, 0.3, 0.3, 0.3]),
+               curve("ppo", 0, [0.9, 0.2, 0.3, 0.3, 0.3, 0.3]), curve("ppo", 1, [0.3, 0.3, 0.3, 0.3, 0.4, 0.4]),
+               curve("short", 0, [0.9] * 4), curve("short", 1, [0.9] * 6)]  # seed 0 has four points only
+    vals = ranking.values(records, ["a2c", "ppo", "short"], r, seeds=2)
+    assert vals["a2c"][r.keys[0]] == pytest.approx(0.25) and vals["ppo"][r.keys[0]] == pytest.approx(0.31)
+    assert "short" not in vals  # not comparable on its last five points
+    text = ranking.markdown(records, ["a2c", "ppo", "short"], r, seeds=2)
+    assert "| 1 | ppo | 31.0% | 35.0% |" in text and "| 2 | a2c | 25.0% | 25.0% |" in text
+    assert "Best (ppo) against a2c on M3S2 last 5 (mean): 31.0% against 25.0% (+6.0 points; the rule asks at least +5.0): **yes**" in text
+    records[3] = curve("ppo", 1, [0.3] * 5 + [0.2])  # 0.28 on the mean: 3 points
+    assert "(+3.0 points; the rule asks at least +5.0): **no**" in ranking.markdown(records, ["a2c", "ppo"], r, seeds=2)
+
+
 @pytest.mark.parametrize("table, message", [
     ({"keys": ["M3S2:0.4 minutes"]}, "must be 'SUBTASK:THRESHOLD seconds'"),
     ({"keys": ["M3S2:0.4 end"]}, "must be 'SUBTASK:THRESHOLD seconds'"),
@@ -84,7 +106,10 @@ def test_end_is_higher_first_and_ties_only_when_equal():
     ({"keys": []}, "keys must be a non-empty list"),
     ({"keys": KEYS, "tie_within": 1.5}, "tie_within must be a number in [0, 1)"),
     ({"keys": KEYS, "default_against": "nope"}, "default_against must be one of the settings (a2c, fast)"),
-    ({"keys": ["M3S2 end"], "default_against": "a2c"}, "it must be seconds or frames"),
+    ({"keys": ["M3S2:0.4 seconds"], "default_against": "a2c", "margin": 0.05}, "[rank] margin is how much the best must beat"),
+    ({"keys": ["M3S2 last5"], "margin": 0.05}, "[rank] margin is how much"),
+    ({"keys": ["M3S2 last5"], "default_against": "a2c", "margin": -0.1}, "margin must be a number in [0, 1)"),
+    ({"keys": ["M3S2:0.4 last5"]}, "must be 'SUBTASK:THRESHOLD seconds'"),
     ({"keys": KEYS, "by": "x"}, "[rank] by: not known"),
     ("M3S2", "[rank] must be a table"),
 ])
@@ -98,6 +123,8 @@ def test_the_ppo_sweep_ranks_by_its_pre_registered_rule():
     _, settings, _, r = sweep.load_sweep("lab/sweeps/ppo.toml")
     assert [k.label for k in r.keys] == ["M3S2 40% (seconds)", "M1S1 80% (seconds)", "M3S2 40% (frames)", "M3S2 at the end"]
     assert r.tie_within == 0.1 and r.default_against == "a2c" and "a2c" in [s.name for s in settings]
+    _, settings, _, r = sweep.load_sweep("lab/sweeps/m3s3-student.toml")  # issue 29's student, 5 points over A2C
+    assert [k.label for k in r.keys][0] == "M3S3 last 5 (mean)" and (r.default_against, r.margin) == ("a2c", 0.05)
 
 
 def test_a_sweep_file_with_a_table_of_another_name_is_refused(tmp_path):
