@@ -122,7 +122,8 @@ def seed_value(record: dict, key: Key) -> float | None:
 
 
 def values(records: list[dict], settings: list[str], rule: Rule, seeds: int) -> dict[str, dict[Key, float | None]]:
-    """Per setting that has every seed of every key's task, each key's median over its seeds."""
+    """Per setting that has every seed of every key's task, each key's median over its seeds (last5: the
+    mean, and only where every run has five evaluations)."""
     out = {}
     for name in settings:
         row = {}
