@@ -118,7 +118,7 @@ class ExperimentConfig:
 
     def learner_settings(self) -> dict:
         """The student as every run's tscl up resolves it from --config: the algorithm, its table and
-        the model (a record for readers; config_sha256 is what tells runs apart)."""
+        the model (config_sha256 tells runs apart too, but not a change of tscl up's defaults)."""
         from services import settings
 
         learner = settings.configs(self.config, ("learner",))["learner"]
@@ -177,13 +177,16 @@ EVALUATION_ONLY = ("eval_episodes",)
 
 
 def training_differences(a: dict, b: dict) -> list[str]:
-    """The SAME_RUN_KEYS on which two experiment.json records differ (evaluation-only options aside)."""
+    """The SAME_RUN_KEYS on which two experiment.json records differ (evaluation-only options aside),
+    and the student (`learner`) where both record one: with no --config, tscl up's defaults decide
+    it, and they may have changed since a run trained."""
     def training(r: dict) -> dict:
         options = {k: v for k, v in (r.get("options") or {}).items() if k not in EVALUATION_ONLY}
         return json.loads(json.dumps({**{k: r.get(k) for k in SAME_RUN_KEYS}, "options": options}))  # tuples as read back
 
     ta, tb = training(a), training(b)
-    return [k for k in SAME_RUN_KEYS if ta[k] != tb[k]]
+    student = ["learner"] if "learner" in a and "learner" in b and a["learner"] != b["learner"] else []
+    return [k for k in SAME_RUN_KEYS if ta[k] != tb[k]] + student
 
 
 def same_training(a: dict, b: dict) -> bool:

@@ -266,6 +266,16 @@ def test_a_finished_run_keeps_its_record_and_one_trained_otherwise_is_refused(tm
         ex.write_manifest(more, specs)
 
 
+def test_a_finished_run_of_another_student_is_refused_when_tscl_ups_defaults_changed(tmp_path):
+    cfg = ex.ExperimentConfig(suite="ordering", out=str(tmp_path), scale=0.01, seeds=1, eval_episodes=4, plot=False,
+                              only=("anti",))
+    (spec,) = suites.plan("ordering", scale=0.01, seeds=1, only=("anti",))
+    # Trained as PPO with no --config (had the default been PPO then); this command's student is A2C.
+    _fake_finished(tmp_path / "ordering" / "anti-s0", {**ex.run_record(spec, cfg.run_options()), "learner": {"algo": "ppo"}})
+    with pytest.raises(ValueError, match=r"anti-s0 is a finished run trained otherwise \(learner"):
+        ex.write_manifest(cfg, [spec])
+
+
 def test_runs_differing_in_seed_frames_curriculum_or_options_are_not_the_same_run(tmp_path):
     cfg = ex.ExperimentConfig(suite="trajectory", out=str(tmp_path), scale=0.01, seeds=1, eval_episodes=4)
     spec = {s.condition.name: s for s in suites.plan("trajectory", scale=0.01, seeds=1)}["B"]
@@ -284,6 +294,9 @@ def test_runs_differing_in_seed_frames_curriculum_or_options_are_not_the_same_ru
     ex.copy_run(tmp_path / "trajectory" / "B-s0", here, more_episodes)
     assert json.loads((here / "experiment.json").read_text())["options"]["eval_episodes"] == 4  # as it was evaluated
     assert ex.equivalent_run(tmp_path, record, here, 100) is None  # its final evaluation is on 500 episodes
+    # The student, where both records have one (runs finished before it was recorded have none).
+    assert ex.training_differences({**record, "learner": {"algo": "a2c"}}, {**record, "learner": {"algo": "ppo"}}) == ["learner"]
+    assert ex.training_differences(record, {**record, "learner": {"algo": "ppo"}}) == []
     write_eval_rows(tmp_path / "trajectory" / "B-s0", [0])  # not finished
     assert ex.equivalent_run(tmp_path, record, here, 500) is None
 
