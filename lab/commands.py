@@ -13,6 +13,23 @@ lab_app = typer.Typer()
 """Its commands are top-level commands of `tscl` (cli.py adds them)."""
 
 
+ExtraOpt = Annotated[bool, typer.Option("--extra", help="Also the conditions beyond the paper's figure (teacher: windowMC, the window teacher with the settings of the original TSCL code for Minecraft).")]
+
+
+def _suite_folders(folders: list[Path]) -> list[list[Path]]:
+    """Each folder's suite folders; FileNotFoundError for a folder that is missing or holds none."""
+    from lab import suite_data
+
+    found = []
+    for folder in folders:
+        if not folder.is_dir():
+            raise FileNotFoundError(f"no such folder {folder}")
+        found.append(suite_data.suite_dirs(folder))
+        if not found[-1]:
+            raise FileNotFoundError(f"no suite.json in {folder} or its subfolders: run tscl experiment first")
+    return found
+
+
 @lab_app.command()
 def experiment(
     suite: Annotated[list[str], typer.Argument(metavar="SUITE[=SEEDS]", help="trajectory, pacing, ordering or teacher (paper figs. 4-7), or SUITE=SEEDS; several run one after the other.")],
@@ -22,7 +39,7 @@ def experiment(
     first_seed: Annotated[int, typer.Option("--first-seed", min=0, help="First seed (add seeds to a finished suite).")] = 0,
     jobs: Annotated[int, typer.Option("--jobs", help="Runs side by side, each a tscl up with its own router port.")] = 1,
     only: Annotated[Optional[list[str]], typer.Option("--only", help="Run only this condition (repeatable), e.g. baseline, B.")] = None,
-    extra: Annotated[bool, typer.Option("--extra", help="Also the conditions beyond the paper's figure (teacher: windowMC, the window teacher with the settings of the original TSCL code for Minecraft).")] = False,
+    extra: ExtraOpt = False,
     workers: Annotated[Optional[int], typer.Option("--workers", help="Worker processes per run.")] = None,
     envs_per_worker: Annotated[Optional[int], typer.Option("--envs-per-worker", help="Environments per worker.")] = None,
     mode: ModeOpt = None,
@@ -63,7 +80,7 @@ def plan_cmd(
     final_episodes: Annotated[int, typer.Option("--final-episodes", min=0, help="Episodes per subtask and policy on final checkpoints.")] = 500,
     retrospective: Annotated[bool, typer.Option("--retrospective", help="The plan is written after its data: say so in it.")] = False,
     replace: Annotated[bool, typer.Option("--replace", help="Overwrite a plan under which no run has finished yet.")] = False,
-    extra: Annotated[bool, typer.Option("--extra", help="Also the conditions beyond the paper's figure (teacher: windowMC, the window teacher with the settings of the original TSCL code for Minecraft).")] = False,
+    extra: ExtraOpt = False,
 ) -> None:
     """Write a suite's analysis plan (metrics, tests, margin, Holm families, seeds) before its runs; tscl experiment then follows it."""
     from lab import analysis_plan, run_state
@@ -124,7 +141,7 @@ def progress(
     hours: Annotated[float, typer.Option("--hours", help="Throughput over the training of the last HOURS.")] = 24.0,
     final_episodes: Annotated[int, typer.Option("--final-episodes", help="The suites' --final-episodes.")] = 500,
     json_out: Annotated[bool, typer.Option("--json", help="One JSON object instead of text.")] = False,
-    extra: Annotated[bool, typer.Option("--extra", help="Also the conditions beyond the paper's figure (teacher: windowMC, the window teacher with the settings of the original TSCL code for Minecraft).")] = False,
+    extra: ExtraOpt = False,
 ) -> None:
     """How far a campaign of tscl experiment suites is: runs finished, frames to go, throughput and time left."""
     import dataclasses
@@ -166,14 +183,10 @@ def findings(
     out: Annotated[Optional[Path], typer.Option("--out", help="Write the table to this file too.")] = None,
 ) -> None:
     """Every suite's verdicts as its analysis plan says, one table (also written to FOLDER/findings.md); with several FOLDERs, one column each."""
-    from lab import suite_data, tables
+    from lab import tables
 
     with CliError():
-        for folder in folders:
-            if not folder.is_dir():
-                raise FileNotFoundError(f"no such folder {folder}")
-            if not suite_data.suite_dirs(folder):
-                raise FileNotFoundError(f"no suite.json in {folder} or its subfolders: run tscl experiment first")
+        _suite_folders(folders)
         names = list(name or [f.name for f in folders])
         if len(names) != len(folders):
             raise ValueError(f"--name is given {len(names)} times for {len(folders)} folders: once per folder, or never")
@@ -206,13 +219,7 @@ def plot(
         policy = {"sample": "sampled"}.get(policy, policy)  # the spelling of `tscl evaluate`
         if policy not in ("sampled", "greedy"):
             raise ValueError(f"--policy must be sampled or greedy, got {policy!r}")
-        found = []
-        for folder in folders:
-            if not folder.is_dir():
-                raise FileNotFoundError(f"no such folder {folder}")
-            found.append(suite_data.suite_dirs(folder))
-            if not found[-1]:
-                raise FileNotFoundError(f"no suite.json in {folder} or its subfolders: run tscl experiment first")
+        found = _suite_folders(folders)
         names = list(name or [f.name for f in folders])
         if len(folders) > 1 and (out is None or len(names) != len(folders)):
             raise ValueError("with several folders give --out DIR, and --name once per folder or never")
