@@ -54,10 +54,14 @@ PRIMARY = "auc"
 SECONDARY = ("checkpoint", "auc_greedy", "auc_late")
 
 FAMILIES = (
-    "One Holm family per metric and kind of test: the difference tests of all the plan's comparisons on a "
-    "metric form one family, their equivalence tests (TOST within the margin) another. The verdicts come "
-    "from the primary metric's two families; the secondary metrics' are reported beside them, not used "
-    "for a verdict.")
+    "One Holm family per metric, kind of test and family of findings: the difference tests of all the "
+    "comparisons of the paper's findings on a metric form one family, their equivalence tests (TOST within the "
+    "margin) another; the tests of conditions beyond the paper's figure (family 'extra': the teacher suite's "
+    "windowMC) form families of their own, so that they change nothing in the correction of the paper's. The "
+    "verdicts come from the primary metric's families; the secondary metrics' are reported beside them, not "
+    "used for a verdict.")
+PAPER, EXTRA = "paper", "extra"
+"""Families of findings: the paper's, and the tests of conditions beyond its figures."""
 TESTS_TEXT = (
     "Per comparison, paired by seed (runs of one seed share their initial weights and evaluation layouts): "
     "the paired t-test of the mean difference (two-sided) and the paired TOST of |mean difference| >= margin. "
@@ -91,6 +95,8 @@ class PlannedTest:
     """Conditions averaged per seed (one, or a contrast such as the two moderate pacings)."""
     than: tuple[tuple[str, ...], ...]
     """The sides x is compared with, each averaged per seed like x."""
+    family: str = PAPER
+    """Holm family: the paper's findings, or the extra conditions' (plans written before this field are all the paper's)."""
 
 
 @dataclass(frozen=True)
@@ -138,6 +144,7 @@ class Plan:
         check(len(set(names)) == len(names), f"test names must be distinct, got {names}")
         for t in self.tests:
             check(t.kind in KINDS, f"test {t.name}: kind must be one of {', '.join(KINDS)}, got {t.kind!r}")
+            check(t.family in (PAPER, EXTRA), f"test {t.name}: family must be {PAPER} or {EXTRA}, got {t.family!r}")
             sides = (t.x, *t.than)
             check(len(t.than) > 0 and all(sides), f"test {t.name}: needs x and at least one side to compare with")
             unknown = {c for side in sides for c in side} - set(self.conditions)
@@ -153,7 +160,8 @@ class Plan:
         try:
             d = json.loads(text)
             tests = tuple(PlannedTest(name=t["name"], claim=t["claim"], kind=t["kind"], x=tuple(t["x"]),
-                                      than=tuple(tuple(side) for side in t["than"])) for t in d.pop("tests"))
+                                      than=tuple(tuple(side) for side in t["than"]), family=t.get("family", PAPER))
+                          for t in d.pop("tests"))
             plan = Plan(**{**d, "seen_before": tuple(d["seen_before"]), "seeds": tuple(d["seeds"]),
                            "conditions": tuple(d["conditions"]), "secondary": tuple(d["secondary"]), "tests": tests})
         except (ValueError, KeyError, TypeError) as e:
@@ -182,10 +190,17 @@ def planned_tests(suite: str, conditions: list[str]) -> tuple[PlannedTest, ...]:
                 PlannedTest("random=regular", "a random order is comparable to the regular one", "matches",
                             ("random",), (("regular",),)))
     if suite == "teacher":
-        return tuple(PlannedTest(f"{t}=manualB", f"the {t} teacher matches manual B", "matches", (t,), (("manualB",),))
-                     for t in ("online", "window", "sampling")) + tuple(
-            PlannedTest(f"{t}>baseline", f"the {t} teacher outperforms the baseline", "better", (t,), (base,))
-            for t in ("online", "window", "sampling"))
+        paper = ("online", "window", "sampling")
+        # Fixed before any windowMC run: TSCL's Minecraft settings are asked the paper's two questions
+        # of a teacher, in a family of their own.
+        extra = ("windowMC",) if "windowMC" in conditions else ()
+        def says(t: str, what: str) -> str:
+            return f"the {t} teacher {what}" if t in paper else f"(not in the paper) the window teacher as TSCL ran it for Minecraft {what}"
+
+        return tuple(PlannedTest(f"{t}=manualB", says(t, "matches manual B"), "matches", (t,), (("manualB",),),
+                                 PAPER if t in paper else EXTRA) for t in paper + extra) + tuple(
+            PlannedTest(f"{t}>baseline", says(t, "outperforms the baseline"), "better", (t,), (base,),
+                        PAPER if t in paper else EXTRA) for t in paper + extra)
     raise ValueError(f"suite must be one of trajectory, pacing, ordering, teacher, got {suite!r}")
 
 

@@ -299,6 +299,10 @@ def ensure_analysis_plan(cfg: ExperimentConfig, specs: list[RunSpec]) -> None:
     beyond = sorted({s.seed for s in specs} - set(current.seeds))
     if beyond:
         log.warning("seeds %s are not in %s's seeds: their runs are in no planned test", beyond, run_folder.ANALYSIS_PLAN)
+    unplanned = list(dict.fromkeys(s.condition.name for s in specs if s.condition.name not in current.conditions))
+    if unplanned:
+        log.warning("conditions %s are not in %s's conditions (it was written without them): their runs are in no "
+                    "planned test", ", ".join(unplanned), run_folder.ANALYSIS_PLAN)
     for rid in done:
         done_with(cfg, rid)
     changed = analysis_plan.changed_after(cfg.suite_dir)

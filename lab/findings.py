@@ -6,7 +6,8 @@ This module only applies them to per-seed values:
 
 - each comparison of a test is paired by seed: the paired t-test of the mean difference and the
   paired TOST within the margin (`lab.stats`); a side of several conditions is their mean per seed;
-- Holm's correction over each family: the difference tests of a metric, and its equivalence tests;
+- Holm's correction over each family: the difference tests of a metric, and its equivalence tests,
+  the paper's findings apart from the extra conditions' (`analysis_plan.FAMILIES`);
 - each comparison's outcome (above, below, close above, close below, equal, unclear), then the
   test's verdict from its outcomes (`analysis_plan.VERDICT_RULES` says the rules in words).
 """
@@ -15,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from lab import stats
+from lab import analysis_plan, stats
 from lab.analysis_plan import Plan
 
 
@@ -64,10 +65,11 @@ def judge(plan: Plan, values: dict[str, dict[int, float]]) -> list[dict]:
             comps.append({"than": side, "diff": stats.paired_test(x, y, plan.alpha),
                           "equiv": stats.paired_equivalence(x, y, plan.margin, plan.alpha)})
         rows.append({"test": t, "comparisons": comps})
-    for which in ("diff", "equiv"):  # one Holm family each
-        comps = [c for r in rows for c in r["comparisons"]]
-        for c, p in zip(comps, stats.holm([c[which].p for c in comps])):
-            c[f"{which}_holm"] = p
+    for family in dict.fromkeys(r["test"].family for r in rows):
+        for which in ("diff", "equiv"):  # one Holm family each
+            comps = [c for r in rows if r["test"].family == family for c in r["comparisons"]]
+            for c, p in zip(comps, stats.holm([c[which].p for c in comps])):
+                c[f"{which}_holm"] = p
     for r in rows:
         n = min(c["diff"].n for c in r["comparisons"])
         r["n"] = n
@@ -112,6 +114,7 @@ def findings_markdown(plan: Plan, values_by_metric: dict[str, dict], labels: dic
         for r in judge(plan, values_by_metric.get(metric, {})):
             cells = "; ".join(comparison_text(c, labels, plan.margin) for c in r["comparisons"])
             last = f"**{r['verdict']}**" if metric == plan.primary else str(r["n"])
-            lines.append(f"| {r['test'].name} | {r['test'].claim} | {cells} | {last} |")
+            family = "" if r["test"].family == analysis_plan.PAPER else f" ({r['test'].family} family)"
+            lines.append(f"| {r['test'].name}{family} | {r['test'].claim} | {cells} | {last} |")
         lines.append("")
     return lines

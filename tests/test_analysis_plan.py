@@ -33,6 +33,22 @@ def test_the_pacing_plan_fixes_the_moderate_pacings_before_the_data():
         ap.planned_tests("speed", ["baseline"])
 
 
+def test_the_teacher_plan_with_its_extra_condition_keeps_the_papers_tests_apart():
+    names = [c.name for c in suites.conditions("teacher", extra=True)]
+    plan = ap.default_plan("teacher", names, list(range(5)), episodes_per_point=200, final_episodes=500)
+    families = {t.name: t.family for t in plan.tests}
+    assert {n for n, f in families.items() if f == ap.EXTRA} == {"windowMC=manualB", "windowMC>baseline"}
+    assert [t for t in plan.tests if t.family == ap.PAPER] == list(make("teacher").tests)
+    # A plan written before tests had a family reads as the paper's; an unknown family is named.
+    old = json.loads(make("teacher").to_json())
+    for t in old["tests"]:
+        del t["family"]
+    assert all(t.family == ap.PAPER for t in ap.Plan.from_json(json.dumps(old)).tests)
+    old["tests"][0]["family"] = "mine"
+    with pytest.raises(ValueError, match="family must be paper or extra"):
+        ap.Plan.from_json(json.dumps(old))
+
+
 def test_a_plan_survives_its_file_and_a_bad_one_is_named(tmp_path):
     plan = make("teacher", status="retrospective", seen_before=("baseline-s0",))
     assert ap.Plan.from_json(plan.to_json()) == plan
@@ -83,3 +99,14 @@ def test_experiment_writes_the_plan_before_its_first_run_naming_what_had_finishe
     before = (tmp_path / "ordering" / run_folder.ANALYSIS_PLAN).read_bytes()
     ex.ensure_analysis_plan(cfg, specs)  # a plan in place is kept as it is
     assert (tmp_path / "ordering" / run_folder.ANALYSIS_PLAN).read_bytes() == before
+
+
+def test_experiment_warns_of_conditions_its_plan_was_written_without(tmp_path, caplog):
+    plain = ex.ExperimentConfig(suite="teacher", out=str(tmp_path), scale=0.01, seeds=2, eval_episodes=8, plot=False)
+    ex.ensure_analysis_plan(plain, suites.plan("teacher", scale=0.01, seeds=2))
+    extra = ex.ExperimentConfig(suite="teacher", out=str(tmp_path), scale=0.01, seeds=2, eval_episodes=8, plot=False,
+                                extra=True)
+    with caplog.at_level("WARNING", logger=ex.log.name):
+        ex.ensure_analysis_plan(extra, suites.plan("teacher", scale=0.01, seeds=2, extra=True))
+    assert "conditions windowMC are not in analysis_plan.json's conditions" in caplog.text
+    assert "windowMC" not in ap.read_plan(tmp_path / "teacher").conditions  # the plan in place is kept

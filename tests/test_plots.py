@@ -30,10 +30,10 @@ def _curve(frames, midpoint, rng, budget):
     return np.clip(s + rng.normal(0, 0.02, len(frames)), 0, 1)
 
 
-def make_suite(tmp_path, suite: str, midpoints: dict[str, float], seeds: int = 4):
+def make_suite(tmp_path, suite: str, midpoints: dict[str, float], seeds: int = 4, extra: bool = False):
     """Run folders like tscl experiment's, with eval.csv curves whose midpoints we choose."""
-    cfg = ex.ExperimentConfig(suite=suite, out=str(tmp_path), scale=SCALE, seeds=seeds)
-    specs = suites.plan(suite, scale=SCALE, seeds=seeds)
+    cfg = ex.ExperimentConfig(suite=suite, out=str(tmp_path), scale=SCALE, seeds=seeds, extra=extra)
+    specs = suites.plan(suite, scale=SCALE, seeds=seeds, extra=extra)
     ex.write_manifest(cfg, specs)
     columns = EvalConfig().columns()
     rng = np.random.default_rng(0)
