@@ -26,6 +26,45 @@ def verdicts(tmp_path, suite, midpoints, seeds=4, key="auc", planned_seeds=None)
     return {r["test"].name: r["verdict"] for r in findings.judge(loaded["plan"], suite_data.plan_values(loaded)[key])}
 
 
+def test_trajectory_findings_reproduced_where_the_curves_say_so(tmp_path):
+    # Earlier midpoint = learnt sooner = larger AUC; B earliest, as in the paper.
+    v = verdicts(tmp_path, "trajectory", {"baseline": 0.6, "A": 0.4, "B": 0.2, "C": 0.45})
+    assert set(v.values()) == {"reproduced"}, v
+
+
+def test_a_curriculum_worse_than_the_baseline_is_the_opposite_and_a_tie_is_absent(tmp_path):
+    v = verdicts(tmp_path, "trajectory", {"baseline": 0.5, "A": 0.5, "B": 0.3, "C": 0.7})
+    assert v["C>baseline"] == "opposite"
+    assert v["A>baseline"] == "absent (equal within the margin)"
+    assert v["B>baseline"] == "reproduced" and v["B>A,C"] == "reproduced"
+
+
+def test_ordering_comparable_is_an_equivalence_not_a_missing_difference(tmp_path):
+    v = verdicts(tmp_path, "ordering", {"baseline": 0.5, "regular": 0.3, "anti": 0.5, "random": 0.3})
+    assert v["random=regular"] == "reproduced"
+    assert v["anti>baseline"] == "absent (equal within the margin)"
+    far = verdicts(tmp_path / "far", "ordering", {"baseline": 0.5, "regular": 0.3, "anti": 0.4, "random": 0.7})
+    assert far["random=regular"] == "opposite (they differ)"
+    assert far["anti>baseline"] == "reproduced"
+
+
+def test_pacing_compares_the_two_middle_pacings_with_the_two_ends(tmp_path):
+    v = verdicts(tmp_path, "pacing", {"baseline": 0.6, "pace300K": 0.45, "pace400K": 0.3, "pace500K": 0.3,
+                                      "pace600K": 0.45})
+    assert v == {"moderate>extremes": "reproduced", "moderate>baseline": "reproduced"}
+    v = verdicts(tmp_path / "ends", "pacing", {"baseline": 0.6, "pace300K": 0.2, "pace400K": 0.4, "pace500K": 0.4,
+                                               "pace600K": 0.2})
+    assert v["moderate>extremes"] == "opposite" and v["moderate>baseline"] == "reproduced"
+
+
+def test_teachers_match_manual_b_only_when_equal_within_the_margin(tmp_path):
+    v = verdicts(tmp_path, "teacher", {"baseline": 0.6, "manualB": 0.3, "online": 0.3, "window": 0.45,
+                                       "sampling": 0.3, "uniform": 0.5})
+    assert v["online=manualB"] == "reproduced" and v["sampling=manualB"] == "reproduced"
+    assert v["window=manualB"] == "opposite (they differ)"
+    assert all(v[f"{t}>baseline"] == "reproduced" for t in ("online", "window", "sampling"))
+
+
 def test_the_extra_teacher_is_judged_in_a_family_of_its_own(tmp_path):
     # windowMC far worse than manual B: its own tests say so, and the paper's six keep the Holm p
     # they have in a plan without it (a shared family would have made them larger).
