@@ -190,17 +190,15 @@ def planned_tests(suite: str, conditions: list[str]) -> tuple[PlannedTest, ...]:
                 PlannedTest("random=regular", "a random order is comparable to the regular one", "matches",
                             ("random",), (("regular",),)))
     if suite == "teacher":
-        paper = ("online", "window", "sampling")
         # Fixed before any windowMC run: TSCL's Minecraft settings are asked the paper's two questions
         # of a teacher, in a family of their own.
-        extra = ("windowMC",) if "windowMC" in conditions else ()
-        def says(t: str, what: str) -> str:
-            return f"the {t} teacher {what}" if t in paper else f"(not in the paper) the window teacher as TSCL ran it for Minecraft {what}"
-
-        return tuple(PlannedTest(f"{t}=manualB", says(t, "matches manual B"), "matches", (t,), (("manualB",),),
-                                 PAPER if t in paper else EXTRA) for t in paper + extra) + tuple(
-            PlannedTest(f"{t}>baseline", says(t, "outperforms the baseline"), "better", (t,), (base,),
-                        PAPER if t in paper else EXTRA) for t in paper + extra)
+        teachers = [(t, PAPER, f"the {t} teacher") for t in ("online", "window", "sampling")] + (
+            [("windowMC", EXTRA, "(not in the paper) the window teacher as TSCL ran it for Minecraft")]
+            if "windowMC" in conditions else [])
+        return tuple(PlannedTest(f"{t}=manualB", f"{who} matches manual B", "matches", (t,), (("manualB",),), family)
+                     for t, family, who in teachers) + tuple(
+            PlannedTest(f"{t}>baseline", f"{who} outperforms the baseline", "better", (t,), (base,), family)
+            for t, family, who in teachers)
     raise ValueError(f"suite must be one of trajectory, pacing, ordering, teacher, got {suite!r}")
 
 
