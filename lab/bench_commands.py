@@ -28,6 +28,23 @@ def bench_env(
     report.show(bench.tables(bench.bench_env(steps=steps, runs=runs, seed=seed), steps=steps, runs=runs))
 
 
+@bench_app.command("probe")
+def bench_probe(
+    repeats: Annotated[int, typer.Option(min=1, help="Probes; the median of each figure is shown.")] = 3,
+) -> None:
+    """How fast the machine is now: one A2C update of the default round (torch) and env steps (Python), as a sweep records them."""
+    from lab import machine_probe
+    from lab import report
+
+    load = report.Load()
+    runs = [machine_probe.probe() for _ in range(repeats)]
+    t = report.table(f"the machine now: median of {repeats} probes; {load.text()}", ("figure", "median", "min..max"))
+    for name, label in (("update_ms", "A2C update of 160 frames (ms)"), ("env_step_us", "M3S3 env step (us)")):
+        values = sorted(r[name] for r in runs)
+        t.add_row(label, f"{values[len(values) // 2]:.2f}", f"{values[0]:.2f}..{values[-1]:.2f}")
+    report.show(t)
+
+
 @bench_app.command("teacher")
 def bench_teacher(
     curriculum: Annotated[Optional[list[str]], typer.Option("--curriculum", help="Curriculum to measure (repeatable; default online and sampling).")] = None,

@@ -18,6 +18,8 @@ the setting's config, its hash and a hash of how it was measured (the task and t
 options); a run already there with both hashes is not run again, so the same command resumes
 a sweep, and a setting whose config or measurement changed is measured anew (the table shows
 the runs the file makes now; older ones stay in runs.jsonl).
+Each record also holds the 1-minute load at the run's start and end and, timed just before it,
+the machine's speed on two fixed workloads (`lab.machine_probe`: an A2C update, env steps).
 A run cut off mid-way is lost (it is measured again), so a sweep that spans sessions takes a
 time box (`within` hours): a run that the pace of its setting's runs of the task so far (or of
 the slowest setting, for one not yet run) says would not end in it is left for the next command.
@@ -38,6 +40,7 @@ from pathlib import Path
 
 from lab import ranking
 from lab.bench_learn import BenchLearnConfig, measure, parse_task, reached_text, record, summarise
+from lab.machine_probe import probe
 
 RUNS_NAME = "runs.jsonl"
 
@@ -209,6 +212,7 @@ def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds:
             config.write_text(dump_toml(s.tables))
             kept = out / FAILED_NAME / f"{s.name}-{parse_task(task)[0]}-s{seed}.log"
             load_before = os.getloadavg()[0]  # the ranking is by wall clock: a reader sees whether the run had the machine
+            speed = probe()  # and how fast the machine was, which the load does not show
             try:
                 r = measure(replace(bench, config=str(config)), "up", task, seed, work_dir=out / WORK_NAME)
             except RuntimeError as exc:
@@ -219,7 +223,8 @@ def run(path: str | Path, out: str | Path, *, only: tuple[str, ...] = (), seeds:
                     f"{str(exc).splitlines()[0]}; the end of its log in {kept}")
                 continue
             row = {"setting": s.name, "sha": s.sha, "measure": measure_key, "changes": changes[s.name],
-                   "commit": _commit(), "load_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)], **record(r)}
+                   "commit": _commit(), "load_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
+                   "probe": speed, **record(r)}
             with open(out / RUNS_NAME, "a") as f:
                 f.write(json.dumps(row) + "\n")
             kept.unlink(missing_ok=True)  # an earlier failure of this run, now measured

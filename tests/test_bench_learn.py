@@ -92,6 +92,7 @@ def test_sweep_resumes_and_measures_a_changed_setting_again(tmp_path):
     assert records[1]["changes"] == {"a2c": {"optimizer": "adam"}}
     assert [r["algo"] for r in records] == ["a2c", "a2c"]
     assert all(len(r["load_1min"]) == 2 and min(r["load_1min"]) >= 0 for r in records)  # at each run's start and end
+    assert all(r["probe"]["update_ms"] > 0 and r["probe"]["env_step_us"] > 0 for r in records)
     assert (out / "table.md").read_text().count("| M1S1 |") == 2 and (out / "sweep.png").stat().st_size > 0
     curves = (out / "curves.md").read_text()
     assert "| small | 1 |" in curves and "| adam | 1 |" in curves and (out / "curves.png").stat().st_size > 0
@@ -185,9 +186,13 @@ def test_a_bad_sweep_file_is_one_error_naming_what_is_wrong(tmp_path, text, mess
     assert message in str(caught.value)
 
 
-def fake_measure(results: dict):
-    """A stand-in for bench learn's measure: the frames each setting 'reaches' its thresholds at
-    (by its config's lr), or RuntimeError; the calls in `results['calls']`."""
+PROBE = {"update_ms": 12.5, "env_step_us": 20.0}
+
+
+def fake_measure(monkeypatch, results: dict):
+    """Stand-ins in the sweep for bench learn's measure, the frames each setting 'reaches' its
+    thresholds at (by its config's lr), or RuntimeError, with the calls in `results['calls']`; and
+    for the machine probe, PROBE."""
     from common.runtime.config import load_toml
     from lab.bench_learn import Run
 
@@ -201,7 +206,8 @@ def fake_measure(results: dict):
         return Run(system, subtask, seed, thresholds, reached={f"{t:g}": (frames, 1.0) for t in thresholds},
                    evals=[(frames, 1.0, 1.0)], frames=frames, seconds=1.0, cpu_s=1.0)
 
-    return measure
+    monkeypatch.setattr(sweep, "measure", measure)
+    monkeypatch.setattr(sweep, "probe", lambda: PROBE)
 
 
 SWEEP = "[sweep]\ntasks = ['M1S1:0.5']\nseeds = 2\nmax_frames = 1000\n[settings.a.a2c]\nlr = 1e-3\n[settings.b.a2c]\nlr = 2e-3\n"
@@ -209,7 +215,7 @@ SWEEP = "[sweep]\ntasks = ['M1S1:0.5']\nseeds = 2\nmax_frames = 1000\n[settings.
 
 def test_a_sweep_run_again_under_other_options_measures_again_and_tables_only_the_new(tmp_path, monkeypatch):
     results = {}
-    monkeypatch.setattr(sweep, "measure", fake_measure(results))
+    fake_measure(monkeypatch, results)
     path, out = tmp_path / "s.toml", tmp_path / "out"
     path.write_text(SWEEP)
     assert sweep.run(path, out, seeds=(1, 1, 0)) == 0  # a seed given twice runs once
@@ -226,6 +232,7 @@ def test_a_sweep_run_again_under_other_options_measures_again_and_tables_only_th
     assert "| b | a2c.lr = 0.003 | M1S1 | 50% | 1/1 | 300,000 |" in table and "0.002" not in table
     assert "| a | a2c.lr = 0.001 | M1S1 | 90% | 1/1 |" in table and "Each run up to 2,000 frames" in table
     assert len(sweep.done_runs(out)) == 6  # the older runs stay in runs.jsonl
+    assert all(r["probe"] == PROBE for r in sweep.done_runs(out))  # the machine's speed before each run
 
 
 def test_a_sweep_with_a_rank_table_writes_its_ranking_and_report_writes_it_again(tmp_path, monkeypatch):
@@ -233,7 +240,7 @@ def test_a_sweep_with_a_rank_table_writes_its_ranking_and_report_writes_it_again
 
     from cli import app
 
-    monkeypatch.setattr(sweep, "measure", fake_measure({}))
+    fake_measure(monkeypatch, {})
     path, out = tmp_path / "s.toml", tmp_path / "out"
     result = CliRunner().invoke(app, ["sweep", str(path), "--out", str(out), "--report"])
     assert result.exit_code == 2 and "s.toml" in result.output  # no such file
@@ -275,7 +282,7 @@ def test_sweep_curves_put_each_evaluation_on_its_point_and_mark_stopped_runs():
 
 def test_a_failed_run_is_kept_and_the_sweep_goes_on(tmp_path, monkeypatch):
     results = {"fail": (1e-3,)}
-    monkeypatch.setattr(sweep, "measure", fake_measure(results))
+    fake_measure(monkeypatch, results)
     path, out = tmp_path / "s.toml", tmp_path / "out"
     path.write_text(SWEEP)
     lines = []
@@ -291,7 +298,7 @@ def test_a_failed_run_is_kept_and_the_sweep_goes_on(tmp_path, monkeypatch):
 def test_one_sweep_command_at_a_time_per_folder(tmp_path, monkeypatch):
     from common.runtime.folder_lock import FolderInUse, hold_folder
 
-    monkeypatch.setattr(sweep, "measure", fake_measure({}))
+    fake_measure(monkeypatch, {})
     path, out = tmp_path / "s.toml", tmp_path / "out"
     path.write_text(SWEEP)
     (out / sweep.WORK_NAME / "tscl-bench-learn-left").mkdir(parents=True)  # a killed sweep's
