@@ -2,9 +2,9 @@
 
 A ranking by wall-clock seconds assumes the machine keeps its speed from run to run, and a VM
 does not: on 2026-12-21 `tscl bench learner --algo ppo` trained 3,735 frames/s in one sitting
-and 2,595 a few hours later, quiet both times, while the environment stepped faster than ever.
-So the probe times torch and plain Python apart: one A2C update of the default round (2 workers
-x 16 envs x 5 steps of M1S1, one thread) and random steps of the target task.
+and 2,595 a few hours later, quiet both times, and the load average showed nothing. The probe
+times torch and plain Python apart: one A2C update of the default round (2 workers x 16 envs x
+5 steps of M1S1, one thread) and random steps of the target task.
 """
 
 from __future__ import annotations
