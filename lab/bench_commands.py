@@ -33,6 +33,8 @@ def bench_probe(
     repeats: Annotated[int, typer.Option(min=1, help="Probes; the median of each figure is shown.")] = 3,
 ) -> None:
     """How fast the machine is now: one A2C update of the default round (torch) and env steps (Python), as a sweep records them."""
+    import statistics
+
     from lab import machine_probe
     from lab import report
 
@@ -40,8 +42,8 @@ def bench_probe(
     runs = [machine_probe.probe() for _ in range(repeats)]
     t = report.table(f"the machine now: median of {repeats} probes; {load.text()}", ("figure", "median", "min..max"))
     for name, label in (("update_ms", "A2C update of 160 frames (ms)"), ("env_step_us", "M3S3 env step (us)")):
-        values = sorted(r[name] for r in runs)
-        t.add_row(label, f"{values[len(values) // 2]:.2f}", f"{values[0]:.2f}..{values[-1]:.2f}")
+        values = [r[name] for r in runs]
+        t.add_row(label, f"{statistics.median(values):.2f}", f"{min(values):.2f}..{max(values):.2f}")
     report.show(t)
 
 

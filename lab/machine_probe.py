@@ -33,7 +33,6 @@ def probe(*, updates: int = 10, env_steps: int = 5000, seed: int = 0) -> dict[st
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as every service process trains
     try:
-        torch.manual_seed(seed)
         trainer = Trainer(ModelConfig(), seed=seed)
         policy = Policy(ModelConfig(), seed=seed)
         slots = EnvSlots(32, SUBTASK, seed=seed)
