@@ -127,6 +127,17 @@ def test_the_ppo_sweep_ranks_by_its_pre_registered_rule():
     assert [k.label for k in r.keys][0] == "M3S3 last 5 (mean)" and (r.default_against, r.margin) == ("a2c", 0.05)
 
 
+def test_the_ppo_combination_runs_under_the_ppo_sweeps_rule_and_reaches_m3s3_unchanged():
+    ppo_bench, ppo_settings, _, ppo_rule = sweep.load_sweep("lab/sweeps/ppo.toml")
+    bench, settings, _, rule = sweep.load_sweep("lab/sweeps/ppo-combo.toml")
+    assert (bench, rule) == (ppo_bench, ppo_rule)
+    sha = {s.name: s.sha for s in settings}
+    assert sha["a2c"] == {s.name: s.sha for s in ppo_settings}["a2c"]  # the same A2C defaults, run again beside it
+    student = {s.name: s.sha for s in sweep.load_sweep("lab/sweeps/m3s3-student.toml")[1]}
+    assert student["ppo-combo"] == sha["ppo-combo"]
+    assert student["ppo-best"] == {s.name: s.sha for s in ppo_settings}["epochs2"]
+
+
 def test_a_sweep_file_with_a_table_of_another_name_is_refused(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text("[sweep]\ntasks = ['M1S1:0.5']\n[settings.a]\n[rnak]\nkeys = ['M1S1:0.5 seconds']\n")
