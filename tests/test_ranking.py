@@ -131,11 +131,11 @@ def test_the_ppo_combination_runs_under_the_ppo_sweeps_rule_and_reaches_m3s3_unc
     ppo_bench, ppo_settings, _, ppo_rule = sweep.load_sweep("lab/sweeps/ppo.toml")
     bench, settings, _, rule = sweep.load_sweep("lab/sweeps/ppo-combo.toml")
     assert (bench, rule) == (ppo_bench, ppo_rule)
-    sha = {s.name: s.sha for s in settings}
-    assert sha["a2c"] == {s.name: s.sha for s in ppo_settings}["a2c"]  # the same A2C defaults, run again beside it
+    sha, ppo_sha = {s.name: s.sha for s in settings}, {s.name: s.sha for s in ppo_settings}
+    assert sha["a2c"] == ppo_sha["a2c"]  # the same A2C defaults, run again beside it
     student = {s.name: s.sha for s in sweep.load_sweep("lab/sweeps/m3s3-student.toml")[1]}
     assert student["ppo-combo"] == sha["ppo-combo"]
-    assert student["ppo-best"] == {s.name: s.sha for s in ppo_settings}["epochs2"]
+    assert student["ppo-best"] == ppo_sha["epochs2"]
 
 
 def test_a_sweep_file_with_a_table_of_another_name_is_refused(tmp_path):
