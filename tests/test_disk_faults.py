@@ -327,7 +327,9 @@ def test_learner_on_a_full_disk_keeps_training_and_its_last_checkpoint(disk, pro
     wait_for(lambda: procs.log(learner).count("cannot write") >= 2, 60, what="both the rows and the checkpoint failing")
     assert learner.poll() is None, procs.log(learner)
     before = torch.load(disk.path / "checkpoint.pt", weights_only=True)["version"]
-    assert not [n for n in disk.files() if n.endswith(".tmp")]
+    # A save in progress holds its temp file for a moment (CI caught one); a leaked one stays for good.
+    wait_for(lambda: not [n for n in disk.files() if n.endswith(".tmp")], 10, interval=0.01,
+             what="the failed saves' temp files to be removed")
     disk.free()
     wait_for(lambda: "checkpoint.pt again after" in procs.log(learner), 60, what="the checkpoint saved again")
     assert torch.load(disk.path / "checkpoint.pt", weights_only=True)["version"] > before
