@@ -271,7 +271,7 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
         token = session.liveliness().declare_token(topics.alive(cfg.run, "learner", "learner"))
 
         def on_idle() -> None:
-            if report.idle():
+            if report.idle() and not stop.is_set():
                 # Show the counters, and broadcast the weights again (with credits for the workers that came
                 # since), since a worker that missed the last ones only sends rollouts this learner drops as stale.
                 report.publish(report.counters())
@@ -296,9 +296,12 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
                 # The row first: a restart continues from the log's last version and frames, so weights
                 # published before their row and then lost to a kill would make both go back on the wire.
                 runlog.write(trainer.frames, row)
-                latest["payload"] = intake.weights(trainer)
-                weights_pub.put(latest["payload"])
-                report.publish({k: v for k, v in row.items() if "/" in k})
+                if not stop.is_set():
+                    # Stopping, the checkpoint comes before any further call into zenoh: when `tscl up` dies its
+                    # router goes with it, and a blocking put on the dying link could outlast the stop limit.
+                    latest["payload"] = intake.weights(trainer)
+                    weights_pub.put(latest["payload"])
+                    report.publish({k: v for k, v in row.items() if "/" in k})
                 saves.after_update()
         finally:
             saves.checkpoint()

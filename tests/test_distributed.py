@@ -132,8 +132,9 @@ def test_the_services_of_a_killed_up_checkpoint_and_stop(procs, endpoint, tmp_pa
         left = [Path(f"/proc/{c}/cmdline").read_bytes().replace(b"\0", b" ")[-120:] for c in children if alive(c)]
         logs = {p.name: p.read_text()[-1500:] for p in (run_dir / "logs").glob("*.log")}
         raise AssertionError(f"{exc}: still running {left}; logs {logs}") from None
-    assert "SIGTERM received, stopping" in (run_dir / "logs" / "learner.log").read_text()
-    assert (run_dir / "checkpoint.pt").exists()
+    learner_log = (run_dir / "logs" / "learner.log").read_text()
+    assert "SIGTERM received, stopping" in learner_log
+    assert (run_dir / "checkpoint.pt").exists(), learner_log[-3000:]
 
 
 def test_async_workers_make_no_more_than_the_learner_trains_plus_their_credits(procs, endpoint, tmp_path):
