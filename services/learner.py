@@ -297,8 +297,8 @@ def run(cfg: LearnerConfig, stop: threading.Event) -> int:
                 # published before their row and then lost to a kill would make both go back on the wire.
                 runlog.write(trainer.frames, row)
                 if not stop.is_set():
-                    # Stopping, the checkpoint comes before any further call into zenoh: when `tscl up` dies its
-                    # router goes with it, and a blocking put on the dying link could outlast the stop limit.
+                    # Once stopped, no call into zenoh before the checkpoint: when `tscl up` dies its router
+                    # goes with it, and a blocking put on the dying link could outlast the stop limit.
                     latest["payload"] = intake.weights(trainer)
                     weights_pub.put(latest["payload"])
                     report.publish({k: v for k, v in row.items() if "/" in k})
