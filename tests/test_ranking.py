@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import tomllib
+from pathlib import Path
+
 import pytest
 
 from lab.sweep import ranking
@@ -167,3 +170,13 @@ def test_a_sweep_file_with_a_table_of_another_name_is_refused(tmp_path):
     path.write_text("[sweep]\ntasks = ['M1S1:0.5']\n[settings.a]\n[rnak]\nkeys = ['M1S1:0.5 seconds']\n")
     with pytest.raises(ValueError, match="rnak: not known; known: base, rank, settings, sweep"):
         load_sweep(path)
+
+
+def test_the_one_room_check_trains_the_a2c_defaults_and_the_preset_on_m1s1():
+    bench, settings, _, rule = load_sweep("configs/sweeps/student-oneroom.toml")
+    _, stage1, _, _ = load_sweep("configs/sweeps/student.toml")
+    tables = {s.name: s.tables for s in settings}
+    assert tables["a2c"] == {s.name: s.tables for s in stage1}["a2c"]
+    assert tables["recipe"] == tomllib.loads(Path("configs/student.toml").read_text())
+    assert (bench.tasks, bench.max_frames, bench.stop_at, bench.episodes) == (("M1S1:0.5,0.8,0.9",), 3_000_000, 0.9, 200)
+    assert [k.label for k in rule.keys][0].startswith("M1S1 90%")
