@@ -19,9 +19,7 @@ def test_the_preset_is_the_searchs_recipe_setting():
     preset = tomllib.loads(PRESET.read_text())
     _, settings, _, rule = load_sweep(SEARCH)  # every setting is one tscl up accepts
     recipe = next(s for s in settings if s.name == "recipe")
-    # The preset's learner takes both cores while the workers wait; stage 1 trained it on one.
-    assert preset["learner"].pop("threads") == 2
-    assert recipe.tables == preset
+    assert recipe.tables == preset and preset["learner"]["threads"] == 2
     assert [s.name for s in settings] == ["a2c", "recipe", "recipe-nomem", "recipe-nofilm"] and rule is not None
 
 

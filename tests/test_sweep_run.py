@@ -15,7 +15,7 @@ from common.runtime import run_folder
 from lab.campaign import run_state
 from lab.campaign.run_state import learner_rows
 from lab.sweep import resumable, runner
-from lab.sweep.config import load_sweep, measure_sha
+from lab.sweep.config import Setting, load_sweep, measure_sha
 from lab.sweep.results import RUNS_NAME, done_runs
 
 # 1 worker x 4 envs on M1S1: a tiny setting. Evaluations off SCHED_IDLE (nice only), so that on a
@@ -52,6 +52,18 @@ def test_resumable_options_are_checked_and_todays_sweeps_hash_as_before(tmp_path
     resumable = load_sweep(path)[0]
     assert resumable.stop_for("M1S1:0.5,0.8") == 0.8  # by default, the highest threshold
     assert measure_sha(resumable, "M1S1:0.5,0.8") != measure_sha(bench, "M1S1:0.5,0.8")
+
+
+def test_a_settings_torch_threads_are_not_part_of_what_it_is():
+    a2c = {"learner": {"algo": "a2c"}, "a2c": {"lr": 1e-3}}
+    same = Setting("x", a2c).sha
+    # Written before threads were left out: the hash of the tables as they are.
+    assert same == hashlib.sha256(json.dumps(a2c, sort_keys=True).encode()).hexdigest()[:12]
+    assert Setting("x", {**a2c, "learner": {"algo": "a2c", "threads": 2}}).sha == same
+    assert Setting("x", {**a2c, "worker": {"threads": 2}, "eval": {"threads": 3}}).sha == same
+    assert Setting("x", {**a2c, "learner": {"algo": "ppo", "threads": 2}}).sha != same
+    assert Setting("x", {**a2c, "a2c": {"lr": 1e-3, "threads": 2}}).sha != same  # only the known speed keys
+    assert Setting("x", {**a2c, "eval": {}}).sha != same  # an empty table hashes as it always did
 
 
 def test_the_seconds_of_a_point_sum_the_attempts_before_the_one_that_trained_it():

@@ -17,7 +17,9 @@ The sweep file is TOML:
 
 A setting is known by a hash of its tables, and a run's measurement by a hash of its task and
 the [sweep] options (`measure_sha`): a run recorded under either hash is that setting, measured
-that way.
+that way. The torch threads of the learner, workers and evaluator (`SPEED_ONLY`) are left out of
+the hash: they change how fast a run trains, not what it learns, so a run resumed with more
+threads goes on as the same run.
 """
 
 from __future__ import annotations
@@ -57,6 +59,10 @@ class SweepConfig(BenchLearnConfig):
         return self.stop_at if self.stop_at is not None else max(parse_task(task)[1])
 
 
+SPEED_ONLY = {"learner": ("threads",), "worker": ("threads",), "eval": ("threads",)}
+"""Keys of a setting's tables that are not part of its identity (how fast, not what, it learns)."""
+
+
 @dataclass(frozen=True)
 class Setting:
     name: str
@@ -65,7 +71,13 @@ class Setting:
 
     @property
     def sha(self) -> str:
-        return hashlib.sha256(json.dumps(self.tables, sort_keys=True).encode()).hexdigest()[:12]
+        identity = {}
+        for table, values in self.tables.items():
+            speed = SPEED_ONLY.get(table, ())
+            kept = {k: v for k, v in values.items() if k not in speed}
+            if kept or not values:  # a table of speed keys alone is as if absent
+                identity[table] = kept
+        return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:12]
 
 
 def measure_sha(bench: SweepConfig, task: str) -> str:
