@@ -180,3 +180,12 @@ def test_the_one_room_check_trains_the_a2c_defaults_and_the_preset_on_m1s1():
     assert tables["recipe"] == tomllib.loads(Path("configs/student.toml").read_text())
     assert (bench.tasks, bench.max_frames, bench.stop_at, bench.episodes) == (("M1S1:0.5,0.8,0.9",), 3_000_000, 0.9, 200)
     assert [k.label for k in rule.keys][0].startswith("M1S1 90%")
+
+
+def test_the_recipes_learning_rates_measure_as_the_one_room_check_and_change_only_the_rate():
+    bench, settings, _, rule = load_sweep("configs/sweeps/student-recipe-lr.toml")
+    oneroom_bench, _, _, oneroom_rule = load_sweep("configs/sweeps/student-oneroom.toml")
+    assert (bench, rule) == (oneroom_bench, oneroom_rule)
+    preset = tomllib.loads(Path("configs/student.toml").read_text())
+    for s, lr in zip(settings, (3e-4, 1e-3), strict=True):
+        assert s.tables == preset | {"ppo": preset["ppo"] | {"lr": lr}}
