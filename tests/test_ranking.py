@@ -189,3 +189,13 @@ def test_the_recipes_learning_rates_measure_as_the_one_room_check_and_change_onl
     preset = tomllib.loads(Path("configs/student.toml").read_text())
     for s, lr in zip(settings, (3e-4, 1e-3), strict=True):
         assert s.tables == preset | {"ppo": preset["ppo"] | {"lr": lr}}
+
+
+def test_the_next2_candidates_measure_as_the_diagnosis_and_combine_what_came_before():
+    bench, settings, changes, rule = load_sweep("configs/sweeps/student-next2.toml")
+    diagnosis_bench, _, diagnosis_changes, diagnosis_rule = load_sweep("configs/sweeps/student-diagnosis.toml")
+    assert (bench, rule) == (diagnosis_bench, diagnosis_rule)
+    nxt = load_sweep("configs/sweeps/student-next.toml")[2]
+    a2c = diagnosis_changes["a2c"]
+    assert changes["a2c-trajA-wide"] == nxt["a2c-trajA"] | {"model": nxt["a2c-wide"]["model"]}
+    assert changes["a2c-mem-T20"] == diagnosis_changes["a2c-mem"] | {"a2c": a2c["a2c"] | {"frames_per_env": 20}}
