@@ -95,7 +95,7 @@ def up(
                     eval_every=eval_every, eval_episodes=eval_episodes),
             learner=dict(device=device, algo=algo), worker={},
         )
-        settings.check_curriculum_options(cur, cfgs["teacher"].curriculum.name if with_teacher else None)
+        settings.check_curriculum_options(cur, cfgs["teacher"].curriculum.name if with_teacher else None, config)
         from common.env.factory import check_contract
         from common.runtime.config import load_toml
 
@@ -207,7 +207,7 @@ def teacher(
                    teacher_frames=teacher_frames, seed=seed)
         cfg = _configs(config, zenoh=_zenoh_client(connect, zenoh_config), curriculum=cur,
                        teacher=dict(run=run, run_dir=as_str(run_dir), resume=resume))["teacher"]
-        settings.check_curriculum_options(cur, cfg.curriculum.name)
+        settings.check_curriculum_options(cur, cfg.curriculum.name, config)
     from services import teacher as teacher_service
 
     with CliError():

@@ -23,7 +23,7 @@ from services.worker import WorkerConfig
 SERVICES = {"up": UpConfig, "learner": LearnerConfig, "worker": WorkerConfig, "teacher": TeacherConfig, "eval": EvalConfig}
 TABLES = known_tables(SERVICES)
 """up, learner, worker, teacher, eval, and the shared zenoh, model, a2c, ppo, env, curriculum."""
-MANUAL_OPTIONS = ("trajectory", "pacing", "ordering")
+MANUAL_OPTIONS = ("trajectory", "pacing", "ordering", "advance_at", "advance_window")
 
 
 def configs(path: str | Path | None, names: tuple[str, ...], **cli: dict[str, Any]) -> dict[str, Any]:
@@ -60,14 +60,17 @@ def check_config(path: str | Path | None) -> None:
     check_tables(load_toml(path))
 
 
-def check_curriculum_options(cur: dict[str, Any], name: str | None) -> None:
-    """Options for a curriculum that will not run would be silently unused: refuse them. `name` is
-    the curriculum that runs (None: no teacher)."""
+def check_curriculum_options(cur: dict[str, Any], name: str | None, path: str | Path | None = None) -> None:
+    """Options for a curriculum that will not run would be silently unused: refuse them, given on the
+    command line (`cur`) or in the config file's curriculum table. `name` is the curriculum that runs
+    (None: no teacher)."""
     given = [f"--{k.replace('_', '-')}" for k, v in cur.items() if k not in ("name", "seed") and v is not None]
     if given and name is None:
         raise ValueError(f"{', '.join(given)} {'needs' if len(given) == 1 else 'need'} a teacher: give --curriculum "
                          "(or a [curriculum] table)")
-    manual = [g for g in given if g[2:] in MANUAL_OPTIONS]
+    data = load_toml(path)
+    table = data.get("curriculum") or (data.get("teacher") or {}).get("curriculum") or {}
+    manual = [g for g in given if g[2:] in MANUAL_OPTIONS] + [f"[curriculum] {k}" for k in table if k in MANUAL_OPTIONS]
     if manual and name != "manual":
         raise ValueError(f"{', '.join(manual)} {'sets' if len(manual) == 1 else 'set'} the manual curriculum's schedule; "
                          f"the curriculum is {name} (give --curriculum manual)")

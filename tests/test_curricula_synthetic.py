@@ -176,6 +176,59 @@ def test_manual_pacing_is_configurable():
     assert schedule(c, [399_999, 400_000, 1_999_999, 2_000_000]) == ["M1S1", "M2S1", "M3S3", "M3S3"]
 
 
+def _episodes(c, subtask, successes, frames=0):
+    for s in successes:
+        c.update(EpisodeResult(worker="w0", subtask=subtask, ret=0.5 if s else 0.0, success=s, length=10, frames=frames))
+
+
+def test_manual_with_advance_at_moves_on_once_the_last_window_of_episodes_succeeds_that_often():
+    c = make(name="manual", trajectory="A", pacing=1_000_000, advance_at=0.75, advance_window=4)
+    _episodes(c, "M1S1", [True, True, True])
+    assert c.next("w0", 1_000).subtask == "M1S1"  # 3 episodes: the window is not full yet
+    _episodes(c, "M1S1", [False, False])
+    assert c.next("w0", 2_000).subtask == "M1S1"  # the last 4: True, True, False, False
+    _episodes(c, "M1S1", [True, True])  # the last 4: False, False, True, True
+    assert c.next("w0", 2_500).subtask == "M1S1"
+    _episodes(c, "M1S1", [True])  # False, True, True, True: 75%
+    assert c.next("w0", 3_000).subtask == "M2S1"
+    _episodes(c, "M1S1", [True] * 4)  # late episodes of the last subtask teach the new one nothing
+    _episodes(c, "M2S1", [True] * 3)
+    assert c.next("w0", 4_000).subtask == "M2S1"
+    # Its pacing counts from where it started (3,000), not from frame 0.
+    assert schedule(c, [1_002_999, 1_003_000]) == ["M2S1", "M3S1"]
+    assert c.state_dict()["algo"] == {"order": list(TRAJ["A"]), "stage": 2, "stage_start": 1_003_000, "recent": []}
+
+
+def test_manual_with_advance_at_and_no_success_keeps_the_fixed_pacing():
+    plain = schedule(make(name="manual", trajectory="B"), boundaries(300_000))
+    c = make(name="manual", trajectory="B", advance_at=0.9, advance_window=2)
+    got = []
+    for f in boundaries(300_000):
+        _episodes(c, c.next("w0", f).subtask, [False, False])
+        got.append(c.next("w0", f).subtask)
+    assert got == plain
+
+
+def test_manual_with_advance_at_resumes_where_it_was():
+    a = make(name="manual", trajectory="A", pacing=1_000_000, advance_at=0.5, advance_window=2)
+    _episodes(a, "M1S1", [True, True])
+    assert a.next("w0", 10).subtask == "M2S1"
+    _episodes(a, "M2S1", [True])
+    b = make(name="manual", trajectory="A", pacing=1_000_000, advance_at=0.5, advance_window=2)
+    b.load_state_dict(a.state_dict())
+    for c in (a, b):
+        _episodes(c, "M2S1", [False])
+    assert [c.next("w0", 20).subtask for c in (a, b)] == ["M3S1", "M3S1"]
+    assert a.state_dict() == b.state_dict()
+
+
+@pytest.mark.parametrize("bad, message", [({"advance_at": 0.0}, "advance_at"), ({"advance_at": 1.5}, "advance_at"),
+                                          ({"advance_at": "0.9"}, "advance_at"), ({"advance_window": 0}, "advance_window")])
+def test_manual_advance_options_are_checked(bad, message):
+    with pytest.raises(ValueError, match=message):
+        CurriculumConfig(name="manual", **bad)
+
+
 def test_manual_anti_reverses_the_trajectory_then_trains_the_target():
     c = make(name="manual", trajectory="C", ordering="anti")
     got = schedule(c, boundaries(300_000))

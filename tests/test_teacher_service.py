@@ -454,6 +454,30 @@ def test_up_with_a_manual_curriculum_follows_its_pacing(procs, endpoint, tmp_pat
     assert state["curriculum"]["step"] >= len(episodes) * 0.9
 
 
+@pytest.mark.integration
+@pytest.mark.timeout(300)
+def test_up_with_a_manual_curriculum_that_advances_on_success_moves_on_before_its_pacing(procs, endpoint, tmp_path):
+    run_dir, config = tmp_path / "run", tmp_path / "advance.toml"
+    # One success in the current subtask's last episode is mastery here: a random policy succeeds
+    # now and then, so the trajectory runs on long before its pacing (1M frames) would move it.
+    config.write_text("[curriculum]\nname = 'manual'\ntrajectory = 'A'\npacing = 1_000_000\nadvance_at = 1.0\n"
+                      "advance_window = 1\n")
+    episodes = episodes_of_up(procs, endpoint, "--run-dir", str(run_dir), "--workers", "2", "--envs-per-worker", "4",
+                              "--frames", "6000", "--config", str(config))
+    decisions = [json.loads(line) for line in (run_dir / run_folder.TEACHER_DECISIONS).read_text().splitlines()]
+    chosen = [d["subtask"] for d in decisions]
+    trajectory_a = ["M1S1", "M2S1", "M3S1", "M3S2", "M3S3"]
+    assert chosen[0] == "M1S1" and len(set(chosen)) >= 2, sorted(set(chosen))
+    assert chosen == sorted(chosen, key=trajectory_a.index), "subtasks only move forward along trajectory A"
+    # Each move came after a success on the subtask it left, reported before the decision.
+    for before, after in zip(trajectory_a, trajectory_a[1:]):
+        if after in chosen:
+            assert any(e.subtask == before and e.success for e in episodes), (before, after)
+    state = json.loads((run_dir / run_folder.TEACHER_STATE).read_text())["curriculum"]["algo"]
+    # Stage 5 is past the trajectory: the target, M3S3, which is also A's last subtask.
+    assert min(state["stage"], 4) == trajectory_a.index(chosen[-1]) and state["stage_start"] < 1_000_000
+
+
 # --- tscl bench teacher ----------------------------------------------------------------------
 
 

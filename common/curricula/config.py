@@ -23,6 +23,12 @@ class CurriculumConfig:
     """Manual: learner frames per subtask (> 0). Default 300K, the smallest the paper compares (3.2, fig. 5)."""
     ordering: str = "regular"
     """Manual: "regular" (increasing complexity), "anti" (decreasing) or "random" (seeded). Default regular (paper 3.2)."""
+    advance_at: float | None = None
+    """Manual: move on from a subtask once the success rate of its last `advance_window` training episodes
+    reaches this, in (0, 1]; `pacing` is then the most frames a subtask gets. Default None: the paper's
+    fixed pacing."""
+    advance_window: int = 200
+    """Manual with advance_at: training episodes of the current subtask its success rate is taken over (>= 1). Default 200."""
     alpha: float = 0.1
     """Learning rate of Q's moving average, in (0, 1]. Default 0.1 (Matiisen et al.'s code, bandit_lr)."""
     tau: float = 0.0004
@@ -61,6 +67,10 @@ class CurriculumConfig:
                "a trajectory name such as A, B or C", self.trajectory)
         check(is_int(self.pacing) and self.pacing > 0, "pacing", "an integer > 0 (frames)", self.pacing)
         check(self.ordering in ORDERINGS, "ordering", f"one of {', '.join(ORDERINGS)}", self.ordering)
+        check(self.advance_at is None or (is_real(self.advance_at) and 0.0 < self.advance_at <= 1.0),
+              "advance_at", "None or a number in (0, 1]", self.advance_at)
+        check(is_int(self.advance_window) and self.advance_window >= 1, "advance_window", "an integer >= 1",
+              self.advance_window)
         check(is_real(self.alpha) and 0.0 < self.alpha <= 1.0, "alpha", "a number in (0, 1]", self.alpha)
         check(is_real(self.tau) and self.tau > 0.0, "tau", "a finite number > 0", self.tau)
         check(self.epsilon is None or (is_real(self.epsilon) and 0.0 <= self.epsilon <= 1.0),

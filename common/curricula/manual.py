@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import itertools
 from collections.abc import Sequence
 
@@ -31,7 +32,8 @@ def random_order(n: int, seed: int) -> tuple[int, ...]:
 
 
 class ManualCurriculum(Teacher):
-    """Paper 3.2: a trajectory's subtasks in a fixed order, `pacing` learner frames each, then the target."""
+    """Paper 3.2: a trajectory's subtasks in a fixed order, `pacing` learner frames each, then the target.
+    With `advance_at`, a subtask ends early once its recent training success reaches it."""
 
     @classmethod
     def create(cls, cfg, *, subtasks, target, trajectories, arms):
@@ -48,15 +50,47 @@ class ManualCurriculum(Teacher):
     def __init__(self, cfg, *, subtasks, target, order: Sequence[str]):
         super().__init__(cfg, subtasks=subtasks, target=target, arms=order)
         self.order = tuple(order)
+        # With advance_at: the subtask being trained, the frames it started at, and its recent successes.
+        self._stage, self._stage_start = 0, 0
+        self._recent: collections.deque[bool] = collections.deque(maxlen=cfg.advance_window)
+
+    def update(self, result):
+        reward = super().update(result)
+        if self.cfg.advance_at is not None and self._stage < len(self.order) and result.subtask == self.order[self._stage]:
+            self._recent.append(bool(result.success))
+        return reward
 
     def _choose(self, frames):
-        k = frames // self.cfg.pacing
+        if self.cfg.advance_at is None:
+            k = frames // self.cfg.pacing
+        else:
+            self._advance(frames)
+            k = self._stage
         subtask = self.order[k] if k < len(self.order) else self.target
         return subtask, {}, self._one_hot(subtask)
 
+    def _advance(self, frames: int) -> None:
+        """Move on while the current subtask is mastered (its last advance_window episodes) or has had its pacing."""
+        while self._stage < len(self.order):
+            if frames - self._stage_start >= self.cfg.pacing:
+                self._stage_start += self.cfg.pacing  # a stage that ran out of frames ends where its budget did
+            elif len(self._recent) == self._recent.maxlen and sum(self._recent) >= self.cfg.advance_at * len(self._recent):
+                self._stage_start = frames
+            else:
+                return
+            self._stage += 1
+            self._recent.clear()
+
     def _state(self):
-        return {"order": list(self.order)}
+        if self.cfg.advance_at is None:
+            return {"order": list(self.order)}
+        return {"order": list(self.order), "stage": self._stage, "stage_start": self._stage_start,
+                "recent": [int(s) for s in self._recent]}
 
     def _load(self, d):
         # The saved order wins: a random ordering survives a restart with another seed.
         self.order = self.arms = tuple(d["order"])
+        if self.cfg.advance_at is not None:
+            self._stage, self._stage_start = int(d.get("stage", 0)), int(d.get("stage_start", 0))
+            self._recent.clear()
+            self._recent.extend(bool(s) for s in d.get("recent", ()))
