@@ -199,3 +199,14 @@ def test_the_next2_candidates_measure_as_the_diagnosis_and_combine_what_came_bef
     a2c = diagnosis_changes["a2c"]
     assert changes["a2c-trajA-wide"] == nxt["a2c-trajA"] | {"model": nxt["a2c-wide"]["model"]}
     assert changes["a2c-mem-T20"] == diagnosis_changes["a2c-mem"] | {"a2c": a2c["a2c"] | {"frames_per_env": 20}}
+
+
+def test_the_preset_at_the_faster_rate_measures_on_m3s3_as_the_diagnosis():
+    bench, settings, _, rule = load_sweep("configs/sweeps/student-recipe-m3s3.toml")
+    diagnosis_bench, _, _, diagnosis_rule = load_sweep("configs/sweeps/student-diagnosis.toml")
+    assert (bench, rule) == (diagnosis_bench, diagnosis_rule)
+    faster = next(s for s in load_sweep("configs/sweeps/student-recipe-lr.toml")[1] if s.name == "recipe-lr1e-3")
+    tables = {s.name: s.tables for s in settings}
+    assert tables["recipe-lr1e-3"] == faster.tables
+    assert tables["recipe-lr1e-3-trajA"] == faster.tables | {"curriculum": {
+        "name": "manual", "trajectory": "A", "pacing": 2_000_000, "advance_at": 0.9, "advance_window": 200}}
