@@ -131,6 +131,13 @@ def test_tscl_progress_on_a_missing_folder(tmp_path):
     assert result.exit_code == 2 and "no such folder" in result.output
 
 
+def test_tscl_progress_on_a_sweep_not_started_reports_its_plan(tmp_path):
+    result = CliRunner().invoke(app, ["progress", str(tmp_path / "nothing"), "--sweep", "configs/sweeps/student-next2.toml"])
+    assert result.exit_code == 0, result.output
+    assert "sweep: 0 of 2 runs finished, 0 part-trained" in result.output and "at most 20.0M frames to go" in result.output
+    assert not (tmp_path / "nothing").exists()
+
+
 def test_a_sweeps_hours_left_take_each_run_at_its_own_settings_pace(tmp_path):
     from lab.sweep.config import load_sweep, measure_sha
     from lab.sweep.resumable import RUNS_DIR, STATE, run_id, sweep_progress

@@ -160,7 +160,7 @@ def progress(
         if bool(suite) == (sweep is not None):
             raise ValueError("give --suite SUITE=SEEDS (repeatable) for tscl experiment's suites, or --sweep FILE for a sweep")
         suites = suites_lab.parse_suites(suite) if suite else []
-        if not out.is_dir():
+        if not out.is_dir() and sweep is None:  # a sweep not started yet has its plan to report
             raise FileNotFoundError(f"no such folder {out}")
         if not hours > 0:
             raise ValueError(f"--hours must be > 0, got {hours}")
