@@ -41,12 +41,20 @@ def configs(path: str | Path | None, names: tuple[str, ...], **cli: dict[str, An
     return built
 
 
+def curriculum_table(data: dict[str, Any]) -> dict | None:
+    """A config file's curriculum settings: its [curriculum] table, else [teacher] curriculum; None if neither."""
+    if "curriculum" in data:
+        return data["curriculum"]
+    teacher = data.get("teacher")
+    return teacher.get("curriculum") if isinstance(teacher, dict) else None
+
+
 def teacher_runs(path: str | Path | None, curriculum: str | None) -> bool:
     """Whether `tscl up` starts a teacher: --curriculum, a [curriculum] table or [teacher] curriculum
     says so. A [teacher] table without any of them would go unused: ConfigError."""
     data = load_toml(path)
     teacher = data.get("teacher", {})
-    runs = curriculum is not None or "curriculum" in data or (isinstance(teacher, dict) and "curriculum" in teacher)
+    runs = curriculum is not None or curriculum_table(data) is not None
     if teacher and not runs:
         raise ConfigError("[teacher] sets the teacher's settings, and no teacher runs: give --curriculum, "
                           "or a [curriculum] table")
@@ -68,9 +76,9 @@ def check_curriculum_options(cur: dict[str, Any], name: str | None, path: str | 
     if given and name is None:
         raise ValueError(f"{', '.join(given)} {'needs' if len(given) == 1 else 'need'} a teacher: give --curriculum "
                          "(or a [curriculum] table)")
-    data = load_toml(path)
-    table = data.get("curriculum") or (data.get("teacher") or {}).get("curriculum") or {}
-    manual = [g for g in given if g[2:] in MANUAL_OPTIONS] + [f"[curriculum] {k}" for k in table if k in MANUAL_OPTIONS]
+    table = curriculum_table(load_toml(path))
+    manual = [g for g in given if g[2:] in MANUAL_OPTIONS] + [
+        f"[curriculum] {k}" for k in (table if isinstance(table, dict) else ()) if k in MANUAL_OPTIONS]
     if manual and name != "manual":
         raise ValueError(f"{', '.join(manual)} {'sets' if len(manual) == 1 else 'set'} the manual curriculum's schedule; "
                          f"the curriculum is {name} (give --curriculum manual)")
