@@ -230,15 +230,18 @@ def test_update_vtrace_rho_stats():
     assert stats["charts/rho_mean"] > 100
 
 
-def test_update_rejects_non_finite_gradient():
-    model = make_model()
+@pytest.mark.parametrize("conv_norm", ["none", "batch"])
+def test_update_rejects_non_finite_gradient(conv_norm):
+    model = make_model(conv_norm=conv_norm)
     cfg = A2CConfig()
     rollout = make_rollout()
     rollout.rewards[0, 0] = np.nan
     before = [p.detach().clone() for p in model.parameters()]
+    buffers = [b.clone() for b in model.buffers()]  # with "batch", batch norm's running statistics
     with pytest.raises(RuntimeError):
         update(model, make_optimizer(model.parameters(), cfg), rollout, cfg)
     assert all(torch.equal(a, b) for a, b in zip(before, model.parameters()))
+    assert all(torch.equal(a, b) for a, b in zip(buffers, model.buffers()))
 
 
 def test_memory_is_reset_at_dones():

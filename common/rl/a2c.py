@@ -95,6 +95,13 @@ def raise_first_failed(cfg, checks: list[tuple[str, bool, str]]) -> None:
             raise ValueError(f"{type(cfg).__name__}.{name} must be {allowed}, got {getattr(cfg, name)!r}")
 
 
+def put_back(tensors, saved: list[torch.Tensor]) -> None:
+    """Copy `saved` (clones taken before an update) back into `tensors`: a refused update changes nothing."""
+    with torch.no_grad():
+        for t, before in zip(tensors, saved):
+            t.copy_(before)
+
+
 def gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor,
         last_value: torch.Tensor, gamma: float, lam: float) -> tuple[torch.Tensor, torch.Tensor]:
     """Generalised advantage estimation (Schulman et al. 2016, eq. 16) -> (advantages, returns).
@@ -257,8 +264,9 @@ def update(model: nn.Module, optimizer: torch.optim.Optimizer, rollout: Rollout,
 
     vtrace=True corrects for policy lag with the current policy as target. With use_memory the
     LSTM starts from the rollout's `memory`. Raises RuntimeError, before the step, if the
-    gradient is not finite.
+    gradient is not finite, with the model as it was before (batch norm's running statistics too).
     """
+    buffers = [b.detach().clone() for b in model.buffers()]  # the forward pass moves batch norm's
     dist, values, last_value, _ = evaluate(model, rollout)
     device = values.device
     actions = as_tensor(rollout.actions, device).long()
@@ -283,8 +291,11 @@ def update(model: nn.Module, optimizer: torch.optim.Optimizer, rollout: Rollout,
     loss, loss_stats = a2c_loss(dist, values, actions, advantages, returns, cfg)
     optimizer.zero_grad()
     loss.backward()
-    grad_norm = nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm,
-                                         error_if_nonfinite=True)
+    try:
+        grad_norm = nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm, error_if_nonfinite=True)
+    except RuntimeError:
+        put_back(model.buffers(), buffers)
+        raise
     optimizer.step()
     stats.update(loss_stats)
     stats["charts/grad_norm"] = grad_norm.item()

@@ -16,7 +16,7 @@ import torch
 from torch import nn
 from torch.distributions import Categorical
 
-from common.rl.a2c import evaluate, gae, raise_first_failed, shared_checks
+from common.rl.a2c import evaluate, gae, put_back, raise_first_failed, shared_checks
 from common.rl.algorithms import Algorithm
 from common.rl.model import as_tensor
 from common.rl.recurrence import lstm_sequences
@@ -199,9 +199,7 @@ def update(model: nn.Module, optimizer: torch.optim.Optimizer, rollout: Rollout,
                 steps += 1
     except RuntimeError:
         # Earlier minibatches have stepped: put everything back, so that a refused update changes nothing.
-        with torch.no_grad():
-            for p, before in zip((*model.parameters(), *model.buffers()), saved_params):
-                p.copy_(before)
+        put_back((*model.parameters(), *model.buffers()), saved_params)
         optimizer.state.clear()
         optimizer.state.update(saved_state)
         raise
