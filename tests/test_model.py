@@ -266,3 +266,20 @@ def test_a_checkpoint_of_the_lstmcell_memory_loads_into_the_lstm():
         out, (h2, c2) = model.memory_rnn(x.unsqueeze(0), tuple(m.unsqueeze(0) for m in memory.chunk(2, dim=1)))
     torch.testing.assert_close(out[0], h)
     torch.testing.assert_close(c2[0], c)
+
+
+def test_one_step_of_the_memory_is_the_lstm_over_a_sequence_of_one():
+    # Acting steps the memory through the fused cell; the learner runs nn.LSTM over whole
+    # sequences: the same weights must give the same numbers and gradients either way.
+    torch.manual_seed(0)
+    model = ACModel(ModelConfig(**SIZES, use_memory=True, memory_size=16))
+    x, memory = torch.randn(5, model.memory_rnn.input_size, requires_grad=True), torch.randn(5, 32)
+    model.encode = lambda *_: x  # features' LSTM input, whatever the view and the mission
+    h, after = model.features(None, None, None, memory)
+    out, (h2, c2) = model.memory_rnn(x.unsqueeze(0), tuple(m.unsqueeze(0) for m in memory.chunk(2, dim=1)))
+    torch.testing.assert_close(h, out[0])
+    torch.testing.assert_close(after, torch.cat([h2[0], c2[0]], dim=1))
+    grads = torch.autograd.grad(after.square().sum(), [x, model.memory_rnn.weight_hh_l0])
+    expected = torch.autograd.grad(torch.cat([h2[0], c2[0]], dim=1).square().sum(), [x, model.memory_rnn.weight_hh_l0])
+    for g, e in zip(grads, expected):
+        torch.testing.assert_close(g, e)

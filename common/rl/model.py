@@ -13,7 +13,6 @@ from torch import nn
 from torch.distributions import Categorical
 
 from common.rl.model_config import ModelConfig
-from common.rl.recurrence import lstm_state
 from common.rl.vision import ImageEncoder
 
 N_DIRECTIONS = 4  # minigrid: 0 right, 1 down, 2 left, 3 up
@@ -107,8 +106,13 @@ class ACModel(ImageEncoder):
             return x, None
         if memory is None:
             memory = self.initial_memory(x.shape[0])
-        out, (h, c) = self.memory_rnn(x.unsqueeze(0), lstm_state(memory))
-        return out[0], torch.cat([h[0], c[0]], dim=1)
+        h, c = memory.chunk(2, dim=1)
+        # One step of the nn.LSTM's weights through the fused cell: the same numbers in about half
+        # the time of an nn.LSTM call on a worker's batch (whole sequences go through nn.LSTM).
+        lstm = self.memory_rnn
+        h, c = torch.lstm_cell(x, (h.contiguous(), c.contiguous()), lstm.weight_ih_l0, lstm.weight_hh_l0,
+                               lstm.bias_ih_l0, lstm.bias_hh_l0)
+        return h, torch.cat([h, c], dim=1)
 
 
 def _lstm_cell_names(module, state_dict, prefix, *_) -> None:
