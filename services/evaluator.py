@@ -17,9 +17,12 @@ torch thread, so that training keeps the CPU and evaluation uses what it leaves 
 process, which talks to zenoh, only relays (niced; a starved relay would stall zenoh).
 Measured on 2 shared cores, `tscl up --frames 40000` (2 workers x 16 envs, sync), evaluating
 64 + 64 episodes every 2000 frames: learner frames/s median 2622 with the evaluator against
-2687 without (6 interleaved pairs, -2.4%); once training is over, the evaluations left run
-without SCHED_IDLE. With `max_frames`, the evaluator exits by itself once weights at or past
-the budget are evaluated (`tscl up` waits for that last point).
+2687 without (6 interleaved pairs, -2.4%). Where training leaves next to no idle CPU (the student
+preset's 2 learner threads: a 7 CPU-s evaluation took 220 s, and the marks fell 2M frames behind),
+more than `max_behind` marks waiting lift the evaluations to this process's priority until they
+have caught up (then 60-90 s each); once training is over, the evaluations left run lifted
+(`services.marks.lifted`). With `max_frames`, the evaluator exits by itself once weights at or
+past the budget are evaluated (`tscl up` waits for that last point).
 
 Metrics (docs/metrics), per subtask S and policy P (greedy: argmax actions; sampled: drawn from pi):
   eval/S/success_P, eval/S/return_P, eval/S/length_P
@@ -43,10 +46,10 @@ from common.env.factory import EnvConfig
 from common.rl import outcomes
 from common.rl.model import ModelConfig
 from common.runtime import run_folder
-from common.runtime.lifecycle import lower_priority
+from common.runtime.lifecycle import lower_priority, restore_priority
 from common.wire import messages, topics
 from common.wire.transport import Inbox, Rejections, ZenohOptions, decode_or_count, open_session
-from services.marks import Backlog, MarkGate, frames_of, next_mark
+from services.marks import Backlog, MarkGate, frames_of, lifted, next_mark
 
 log = logging.getLogger("tscl.evaluator")
 
@@ -83,6 +86,9 @@ class EvalConfig:
     nice: int = 10
     """Added to the nice value of this (relaying) process, and of the evaluation process where
     SCHED_IDLE is off or unavailable (0: same priority)."""
+    max_behind: int = 3
+    """Marks waiting (the one being evaluated included) past which the evaluations leave idle CPU
+    for this process's priority (its nice value) until one is left (0: never)."""
     threads: int = 1
     """torch threads for inference."""
     device: str = "cpu"
@@ -106,7 +112,7 @@ class EvalConfig:
         if isinstance(self.policies, list):
             object.__setattr__(self, "policies", tuple(self.policies))
         for name, lo, hi in (("eval_every", 1, 2**62), ("episodes", 1, EVAL_SEEDS[1] - EVAL_SEEDS[0]), ("batch", 1, 4096),
-                             ("max_frames", 0, 2**62), ("nice", 0, 19), ("threads", 1, 256),
+                             ("max_frames", 0, 2**62), ("nice", 0, 19), ("max_behind", 0, 2**31), ("threads", 1, 256),
                              ("max_message_bytes", 1024, 2**31)):
             if not lo <= getattr(self, name) <= hi:
                 raise ValueError(f"eval.{name} must be in [{lo}, {hi}], got {getattr(self, name)}")
@@ -194,6 +200,9 @@ def _evaluations(cfg: EvalConfig, conn) -> None:
             return
 
 
+LIFTED = "this process's priority"
+
+
 class _EvalProcess:
     """The evaluation process seen from here: payloads in, eval/ values out."""
 
@@ -204,8 +213,9 @@ class _EvalProcess:
         self.conn, child = ctx.Pipe()
         self.proc = ctx.Process(target=_evaluations, args=(cfg, child), name="evaluations", daemon=True)
         self.proc.start()
+        self.cfg = cfg
         # At once, so that even its imports (torch) run on idle CPU only.
-        self.priority = lower_priority(self.proc.pid, idle=cfg.idle, nice=cfg.nice) if lowered else "unchanged"
+        self.priority = lower_priority(self.proc.pid, idle=cfg.idle, nice=cfg.nice) if lowered else LIFTED
         child.close()
         # A payload is larger than the pipe's buffer: a thread sends it while the child, starved, takes its time.
         self.outbox: queue.Queue[bytes] = queue.Queue()
@@ -227,6 +237,26 @@ class _EvalProcess:
             return None
         reply = json.loads(self.conn.recv_bytes())
         return reply["values"], reply["outcomes"], reply["cpu_s"]
+
+    @property
+    def lifted(self) -> bool:
+        return self.priority == LIFTED
+
+    def lower(self) -> None:
+        self.priority = lower_priority(self.proc.pid, idle=self.cfg.idle, nice=self.cfg.nice)
+
+    def lift(self) -> bool:
+        """To this process's priority in place, where the system lets us (leaving SCHED_IDLE or
+        lowering a nice value needs a privilege, else RLIMIT_NICE's leave); whether it worked."""
+        restore_priority(self.proc.pid)
+        try:
+            same = (not hasattr(os, "SCHED_IDLE") or os.sched_getscheduler(self.proc.pid) != os.SCHED_IDLE) and \
+                os.getpriority(os.PRIO_PROCESS, self.proc.pid) == os.getpriority(os.PRIO_PROCESS, 0)
+        except OSError:  # exited: check_alive says so
+            return False
+        if same:
+            self.priority = LIFTED
+        return same
 
     def check_alive(self) -> None:
         if not self.proc.is_alive():
@@ -337,12 +367,8 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
                 item = intake.inbox.get(timeout=0.05)
                 if item is not None and not backlog.final:
                     intake.take(*item)
-                    if backlog.final and child.priority != "unchanged" and len(backlog) > 1:
-                        # Training is over: nothing left to protect, so the backlog runs at this process's priority.
-                        log.info("training is over: %d evaluations left, no longer under %s", len(backlog), child.priority)
-                        child.close(now=True)
-                        backlog.requeue()
-                        child = _EvalProcess(cfg, lowered=False)
+                if lifted(len(backlog), backlog.final, child.lifted, cfg.max_behind) != child.lifted:
+                    child = _reprioritised(child, cfg, backlog)
                 payload = backlog.start()
                 if payload is not None:
                     child.submit(payload)
@@ -364,6 +390,22 @@ def run(cfg: EvalConfig, stop: threading.Event) -> int:
             log.info("evaluator stopped after %d evaluations, %.1f CPU-s of episodes (%d rejected)", evaluations, cpu_total,
                      intake.rejections.total)
     return evaluations
+
+
+def _reprioritised(child: _EvalProcess, cfg: EvalConfig, backlog: Backlog) -> _EvalProcess:
+    """The evaluation process lowered to idle CPU, or lifted to this process's priority: in place, or where
+    the system refuses that, a new process at this one's priority, the cut evaluation first in the queue."""
+    if child.lifted:
+        child.lower()
+        log.info("evaluations caught up: back under %s", child.priority)
+        return child
+    why = "training is over" if backlog.final else "training leaves them too little idle CPU"
+    log.info("%d evaluations waiting, %s: no longer under %s", len(backlog), why, child.priority)
+    if child.lift():
+        return child
+    child.close(now=True)
+    backlog.requeue()
+    return _EvalProcess(cfg, lowered=False)
 
 
 def eval_row(w: messages.Weights, values: dict[str, float], counts: dict[str, dict]) -> dict:

@@ -4,7 +4,8 @@ A mark is a learner frame count to evaluate at: every multiple of `eval_every`, 
 (`max_frames`) where it is no multiple. The first weights at or past a mark are that mark's.
 `MarkGate` decides on arrival, in zenoh's callback, which payloads are worth decoding;
 `Backlog` keeps the weights of marks not yet evaluated, in order, and knows when the last mark
-is done. `services/evaluator` feeds both from zenoh and the disk; tests drive them directly.
+is done; `lifted` says when the evaluations may take CPU from training. `services/evaluator` feeds
+them from zenoh and the disk; tests drive them directly.
 """
 
 from __future__ import annotations
@@ -122,3 +123,19 @@ class Backlog:
     @property
     def over(self) -> bool:
         return self.final and not len(self)
+
+
+def lifted(waiting: int, final: bool, now: bool, max_behind: int) -> bool:
+    """Whether the evaluations run at the evaluator's own priority instead of on idle CPU only.
+
+    `waiting`: marks not yet evaluated (the one being evaluated included); `final`: training is over
+    (nothing left to protect); `now`: whether they run lifted already. A run that keeps both cores
+    busy (the learner's 2 threads, then the workers) leaves next to no idle CPU, and the marks would
+    pile up for as long as it trains; past `max_behind` (0: never) the evaluations take a share
+    until one mark is left, then go back to idle CPU.
+    """
+    if final:
+        return waiting > 1 or now
+    if not max_behind:
+        return False
+    return waiting > 1 if now else waiting > max_behind

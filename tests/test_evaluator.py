@@ -15,7 +15,7 @@ import pytest
 from common.rl.outcomes import OUTCOMES
 from common.wire import fields, messages, topics
 from services.evaluator import EvalConfig, last_evaluated
-from services.marks import Backlog, MarkGate, next_mark
+from services.marks import Backlog, MarkGate, lifted, next_mark
 from tests.conftest import connect_to_up
 
 
@@ -120,8 +120,19 @@ def test_a_budget_of_zero_never_ends_the_backlog():
     assert not backlog.final
 
 
+def test_evaluations_leave_idle_cpu_past_max_behind_until_one_mark_is_left():
+    # On idle CPU: lifted only past max_behind marks waiting.
+    assert [lifted(n, False, False, 3) for n in (0, 1, 3, 4)] == [False, False, False, True]
+    # Lifted: they stay so until one mark is left (no switching back and forth at the threshold).
+    assert [lifted(n, False, True, 3) for n in (4, 3, 2, 1, 0)] == [True, True, True, False, False]
+    assert not lifted(10**6, False, False, 0)  # max_behind 0: never, while training runs
+    # Training over: the backlog runs lifted and stays so; a last single mark needs no lifting.
+    assert lifted(2, True, False, 0) and lifted(1, True, True, 3) and not lifted(1, True, False, 3)
+
+
 @pytest.mark.parametrize("kwargs, message", [
     ({"subtasks": ("M9S9",)}, "eval.subtasks: 'M9S9' is not a subtask id"),
+    ({"max_behind": -1}, "eval.max_behind must be in"),
     ({"subtasks": ()}, "at least one subtask"),
     ({"policies": ("best",)}, "eval.policies must be"),
     ({"episodes": 0}, "eval.episodes must be in"),
@@ -295,6 +306,53 @@ def test_up_with_an_evaluator_writes_rows_keyed_by_frames(procs, endpoint, tmp_p
     assert again.wait(120) == 0, procs.log(again)
     assert {name: (run_dir / name).read_bytes() for name in kept} == kept
     assert "nothing left to evaluate" in (run_dir / "logs" / "evaluator.log").read_text()
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux only")
+def test_evaluations_that_fall_behind_leave_idle_cpu_and_every_mark_is_kept(procs, endpoint, tmp_path):
+    # Marks every 200 frames of a 1 x 4-env run: they come faster than 3 + 3 M3S3 episodes each are
+    # evaluated, so more than one waits at once and the evaluations are lifted while training runs.
+    run_dir, budget, every = tmp_path / "run", 3000, 200
+    config = tmp_path / "up.toml"
+    config.write_text("[eval]\nmax_behind = 1\n")
+    up = procs.start("up", "--config", str(config), "--listen", endpoint, "--run-dir", str(run_dir), "--workers", "1",
+                     "--envs-per-worker", "4", "--frames", str(budget), "--subtask", "M1S1", "--eval-every", str(every),
+                     "--eval-episodes", "3", "--no-progress", name="up")
+    assert up.wait(200) == 0, procs.log(up)
+    log = (run_dir / "logs" / "evaluator.log").read_text()
+    assert re.search(r"\d+ evaluations waiting, training leaves them too little idle CPU: no longer under SCHED_IDLE", log), \
+        log[-3000:]
+    frames = [json.loads(line)["frames"] for line in (run_dir / "eval.jsonl").read_text().splitlines()]
+    assert frames[0] == 0 and frames == sorted(set(frames)) and frames[-1] >= budget, frames
+    for k in range(1, budget // every):
+        assert any(k * every <= f < (k + 1) * every for f in frames), (k, frames)
+    assert not list((run_dir / "eval_pending").glob("*.msgpack"))  # every mark set aside was evaluated
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux only")
+def test_where_the_system_refuses_to_lift_in_place_a_new_process_takes_the_cut_evaluation_first():
+    from services import evaluator
+
+    cfg = EvalConfig(subtasks=("M1S1",), episodes=1)
+    backlog = Backlog(0, 100)
+    for f in (0, 100, 200):
+        backlog.keep(_w(f), f"{f}".encode())
+    started = [evaluator._EvalProcess(cfg, lowered=True)]
+    try:
+        child = started[0]
+        assert child.priority == "SCHED_IDLE" and not child.lifted
+        assert backlog.start() == b"0"
+        child.lift = lambda: False  # as for a process without the privilege to leave SCHED_IDLE
+        started.append(evaluator._reprioritised(child, cfg, backlog))
+        new = started[-1]
+        assert new is not child and new.lifted and not child.proc.is_alive()
+        assert os.sched_getscheduler(new.proc.pid) == os.sched_getscheduler(0)
+        assert backlog.busy is None and backlog.start() == b"0"  # the cut one goes first again
+        assert evaluator._reprioritised(new, cfg, backlog) is new and not new.lifted  # lowered in place
+        assert os.sched_getscheduler(new.proc.pid) == os.SCHED_IDLE
+    finally:
+        for proc in started:
+            proc.close(now=True)
 
 
 def test_up_config_names_a_bad_eval_interval_or_episode_count():

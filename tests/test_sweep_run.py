@@ -61,6 +61,7 @@ def test_a_settings_torch_threads_are_not_part_of_what_it_is():
     assert same == hashlib.sha256(json.dumps(a2c, sort_keys=True).encode()).hexdigest()[:12]
     assert Setting("x", {**a2c, "learner": {"algo": "a2c", "threads": 2}}).sha == same
     assert Setting("x", {**a2c, "worker": {"threads": 2}, "eval": {"threads": 3}}).sha == same
+    assert Setting("x", {**a2c, "eval": {"idle": False, "nice": 5, "max_behind": 0}}).sha == same
     assert Setting("x", {**a2c, "learner": {"algo": "ppo", "threads": 2}}).sha != same
     assert Setting("x", {**a2c, "a2c": {"lr": 1e-3, "threads": 2}}).sha != same  # only the known speed keys
     assert Setting("x", {**a2c, "eval": {}}).sha != same  # an empty table hashes as it always did

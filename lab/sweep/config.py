@@ -17,9 +17,9 @@ The sweep file is TOML:
 
 A setting is known by a hash of its tables, and a run's measurement by a hash of its task and
 the [sweep] options (`measure_sha`): a run recorded under either hash is that setting, measured
-that way. The torch threads of the learner, workers and evaluator (`SPEED_ONLY`) are left out of
-the hash: they change how fast a run trains, not what it learns, so a run resumed with more
-threads goes on as the same run.
+that way. The torch threads of the learner, workers and evaluator and the evaluator's priority
+(`SPEED_ONLY`) are left out of the hash: they change how fast a run trains, not what it learns,
+so a run resumed with more threads goes on as the same run.
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ class SweepConfig(BenchLearnConfig):
         return self.stop_at if self.stop_at is not None else max(parse_task(task)[1])
 
 
-SPEED_ONLY = {"learner": ("threads",), "worker": ("threads",), "eval": ("threads",)}
+SPEED_ONLY = {"learner": ("threads",), "worker": ("threads",), "eval": ("threads", "idle", "nice", "max_behind")}
 """Keys of a setting's tables that are not part of its identity (how fast, not what, it learns)."""
 
 
