@@ -87,15 +87,16 @@ def test_bow_sums_one_embedding_per_channel_and_value_into_e_channels():
     assert [n for n, _ in shapes(model)][:3] == ["type_embedding.weight", "color_embedding.weight", "state_embedding.weight"]
 
 
-@pytest.mark.parametrize("norm", ["none", "batch"])
+@pytest.mark.parametrize("norm", ["none", "batch", "layer"])
 def test_endpool_keeps_the_7x7_map_and_max_pools_it_once_at_the_end(norm):
     model = ACModel(ModelConfig(**SIZES, conv_stem="endpool", conv_channels=(12, 10, 9), conv_norm=norm)).eval()
     layers = list(model.image_conv)
     assert not any(isinstance(layer, nn.MaxPool2d) for layer in layers)  # no lower pool
     convs = [layer for layer in layers if isinstance(layer, nn.Conv2d)]
     assert [(c.kernel_size, c.padding, c.out_channels) for c in convs] == [((3, 3), (1, 1), c) for c in (12, 10, 9)]
-    norms = [i for i, layer in enumerate(layers) if isinstance(layer, nn.BatchNorm2d)]
-    assert norms == ([1, 4, 7] if norm == "batch" else [])  # right after each conv, before its ReLU
+    norms = [i for i, layer in enumerate(layers) if isinstance(layer, (nn.BatchNorm2d, nn.GroupNorm))]
+    assert norms == ([] if norm == "none" else [1, 4, 7])  # right after each conv, before its ReLU
+    assert all(isinstance(layers[i], nn.BatchNorm2d if norm == "batch" else nn.GroupNorm) for i in norms)
     images = make_obs(4)[0]
     with torch.no_grad():
         maps = model.image_conv(embedded(model, images, lambda parts: torch.cat(parts, dim=-1)))
@@ -122,11 +123,11 @@ def test_batch_norm_state_is_float32_arrays_that_travel_with_the_weights():
         torch.testing.assert_close(src(images, directions, tokens)[0].logits, dst(images, directions, tokens)[0].logits)
 
 
-@pytest.mark.parametrize("batch", [False, True])
-def test_a_residual_block_with_zeroed_convs_and_film_passes_its_input_through(batch):
+@pytest.mark.parametrize("norm", ["none", "batch", "layer"])
+def test_a_residual_block_with_zeroed_convs_and_film_passes_its_input_through(norm):
     torch.manual_seed(0)
-    block = FiLMBlock(text_hidden=5, channels=4, batch=batch, residual=True)
-    plain = FiLMBlock(text_hidden=5, channels=4, batch=batch, residual=False)
+    block = FiLMBlock(text_hidden=5, channels=4, norm=norm, residual=True)
+    plain = FiLMBlock(text_hidden=5, channels=4, norm=norm, residual=False)
     x, text = torch.rand(3, 4, 7, 7), torch.randn(3, 5)
     for b in (block, plain):
         with torch.no_grad():
@@ -139,6 +140,25 @@ def test_a_residual_block_with_zeroed_convs_and_film_passes_its_input_through(ba
             with torch.no_grad():
                 out = b(x, text)
             torch.testing.assert_close(out, x if b.residual else torch.zeros_like(x))
+
+
+def test_a_layer_normed_block_is_one_function_per_observation_and_ignores_its_convs_scale():
+    # Without a norm the residual blocks' activations grew without bound in training (to 10^4, the
+    # memory's gates saturated: results/student-gradients/); with "layer" a block's output does not
+    # depend on how large its first conv's outputs are, nor, unlike batch norm, on the rest of the batch.
+    torch.manual_seed(0)
+    block = FiLMBlock(text_hidden=5, channels=4, norm="layer", residual=False).train()
+    x, text = torch.rand(6, 4, 7, 7), torch.randn(6, 5)
+    with torch.no_grad():
+        torch.nn.init.normal_(block.film.weight)
+        out = block(x, text)
+        torch.testing.assert_close(block(x[:2], text[:2]), out[:2])  # the batch does not matter
+        block.eval()
+        torch.testing.assert_close(block(x, text), out)  # nor the mode: acting is training's function
+        block.conv1.weight.mul_(100.0)  # its norm comes right after it (conv2's is after FiLM's shift)
+        block.conv1.bias.mul_(100.0)
+        torch.testing.assert_close(block(x, text), out, rtol=1e-4, atol=1e-4)
+    assert isinstance(block.norm1, nn.GroupNorm) and block.norm1.num_groups == 1
 
 
 def test_film_blocks_condition_the_view_on_the_mission_and_learn():
@@ -212,7 +232,7 @@ def test_new_models_round_trip_over_the_wire_arrays(options):
 @pytest.mark.parametrize("options, message", [
     ({"cell_embedding": "sum"}, "ModelConfig.cell_embedding must be one of concat, bow"),
     ({"conv_stem": "pool"}, "ModelConfig.conv_stem must be one of lowpool, endpool"),
-    ({"conv_norm": "layer"}, "ModelConfig.conv_norm must be one of none, batch"),
+    ({"conv_norm": "group"}, "ModelConfig.conv_norm must be one of none, batch, layer"),
     ({"film_blocks": -1}, "ModelConfig.film_blocks must be an integer >= 0"),
     ({"film_blocks": True}, "ModelConfig.film_blocks must be an integer >= 0"),
     ({"film_blocks": 2, "film_residual": "yes"}, "ModelConfig.film_residual must be true or false"),

@@ -59,10 +59,13 @@ class ModelConfig:
     conv_channels: tuple[int, ...] = (16, 32, 64)
     """Output channels of the stem's conv layers: three with lowpool, one or more with endpool
     (BabyAI (128, 128)). The last is the image's width, that of the FiLM blocks too."""
-    conv_norm: Literal["none", "batch"] = "none"
+    conv_norm: Literal["none", "batch", "layer"] = "none"
     """batch: batch norm after every conv of the stem and of the FiLM blocks (BabyAI). The learner
     normalises by each batch's statistics, workers and evaluations (eval mode) by the running ones
-    that come with the weights: the acting policy is not exactly the one trained."""
+    that come with the weights: the acting policy is not exactly the one trained. layer: each
+    observation's map normalised over its channels and cells (GroupNorm with one group), in the same
+    places: the same function when acting and training, and the residual FiLM blocks' activations
+    stay bounded (without a norm they grew to 10^4 and saturated the memory's gates)."""
     word_embedding_dim: int = 32
     """Embedding size of a mission token."""
     text_hidden: int = 128
@@ -99,7 +102,7 @@ class ModelConfig:
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"ModelConfig.{name} must be true or false, got {getattr(self, name)!r}")
         for name, allowed in (("cell_embedding", ("concat", "bow")), ("conv_stem", ("lowpool", "endpool")),
-                              ("conv_norm", ("none", "batch"))):
+                              ("conv_norm", ("none", "batch", "layer"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"ModelConfig.{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
         channels = self.conv_channels

@@ -6,7 +6,7 @@ The paper's CNN is torch-ac's MiniGrid one; the options (ModelConfig) add BabyAI
   (bow, BabyAI's bag of words: one embedding per (channel, value));
 - `conv_stem`: 2x2 convs with a 2x2 max-pool after the first (lowpool, torch-ac) or 3x3 convs
   with padding 1 that keep the 7x7 map, max-pooled once at the end (endpool, BabyAI);
-- `conv_norm`: batch norm after every conv (BabyAI) or none;
+- `conv_norm`: batch norm after every conv (BabyAI), each observation's layer norm, or none;
 - `film`: FiLM on the stem's convs after the first; `film_blocks`: BabyAI's FiLM blocks after
   the stem, residual (`film_residual`) or not.
 
@@ -49,6 +49,13 @@ def batch_norm(channels: int) -> nn.BatchNorm2d:
     return norm
 
 
+def norm_layer(kind: str, channels: int) -> nn.Module:
+    """The norm after a conv: batch norm, a layer norm of each observation's map (one group), or none."""
+    if kind == "batch":
+        return batch_norm(channels)
+    return nn.GroupNorm(1, channels) if kind == "layer" else nn.Identity()
+
+
 def stem_layers(cfg: ModelConfig) -> list[nn.Module]:
     """The conv stem as one flat list: with the defaults torch-ac's MiniGrid CNN (7x7 -> conv 6x6 ->
     pool 3x3 -> conv 2x2 -> conv 1x1), its convs at image_conv.0, .3 and .5 as they always were."""
@@ -57,8 +64,8 @@ def stem_layers(cfg: ModelConfig) -> list[nn.Module]:
     layers: list[nn.Module] = []
     for i, channels in enumerate(cfg.conv_channels):
         layers.append(nn.Conv2d(width, channels, kernel, padding=padding))
-        if cfg.conv_norm == "batch":
-            layers.append(batch_norm(channels))
+        if cfg.conv_norm != "none":
+            layers.append(norm_layer(cfg.conv_norm, channels))
         layers.append(nn.ReLU())
         if cfg.conv_stem == "lowpool" and i == 0:
             layers.append(nn.MaxPool2d(2))
@@ -70,12 +77,12 @@ class FiLMBlock(nn.Module):
     """BabyAI 1.1's FiLM block at one width: conv 3x3, norm, ReLU, conv 3x3, FiLM from the mission,
     norm, ReLU (the order of babyai/model.py's FiLM), plus the block's input when residual."""
 
-    def __init__(self, text_hidden: int, channels: int, batch: bool, residual: bool):
+    def __init__(self, text_hidden: int, channels: int, norm: str, residual: bool):
         super().__init__()
         self.conv1 = nn.Conv2d(channels, channels, 3, padding=1)
-        self.norm1 = batch_norm(channels) if batch else nn.Identity()
+        self.norm1 = norm_layer(norm, channels)
         self.conv2 = nn.Conv2d(channels, channels, 3, padding=1)
-        self.norm2 = batch_norm(channels) if batch else nn.Identity()
+        self.norm2 = norm_layer(norm, channels)
         self.film = film_layer(text_hidden, channels)
         self.residual = residual
 
@@ -105,7 +112,7 @@ class ImageEncoder(nn.Module):
         if cfg.film:
             self.film = nn.ModuleList(film_layer(cfg.text_hidden, c) for c in cfg.conv_channels[1:])
         self.film_blocks = nn.ModuleList(
-            FiLMBlock(cfg.text_hidden, cfg.conv_channels[-1], cfg.conv_norm == "batch", cfg.film_residual)
+            FiLMBlock(cfg.text_hidden, cfg.conv_channels[-1], cfg.conv_norm, cfg.film_residual)
             for _ in range(cfg.film_blocks))
 
     def encode_image(self, images: torch.Tensor, text: torch.Tensor | None = None) -> torch.Tensor:
