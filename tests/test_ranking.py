@@ -210,3 +210,14 @@ def test_the_preset_at_the_faster_rate_measures_on_m3s3_as_the_diagnosis():
     assert tables["recipe-lr1e-3"] == faster.tables
     assert tables["recipe-lr1e-3-trajA"] == faster.tables | {"curriculum": {
         "name": "manual", "trajectory": "A", "pacing": 2_000_000, "advance_at": 0.9, "advance_window": 200}}
+
+
+def test_the_layer_normed_preset_measures_on_m3s3_as_the_diagnosis():
+    bench, settings, _, rule = load_sweep("configs/sweeps/student-norm.toml")
+    diagnosis_bench, _, _, diagnosis_rule = load_sweep("configs/sweeps/student-diagnosis.toml")
+    assert (bench, rule) == (diagnosis_bench, diagnosis_rule)
+    preset = next(s for s in load_sweep("configs/sweeps/student-recipe-m3s3.toml")[1] if s.name == "recipe-lr1e-3").tables
+    tables = {s.name: s.tables for s in settings}
+    normed = preset | {"model": preset["model"] | {"conv_norm": "layer"}}
+    assert tables["recipe-layernorm-lr1e-3"] == normed
+    assert tables["recipe-layernorm"] == normed | {"ppo": normed["ppo"] | {"lr": 1e-4}}
