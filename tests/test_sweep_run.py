@@ -226,3 +226,23 @@ def test_a_killed_sweeps_run_checkpoints_and_is_resumed(procs, tmp_path):
     assert resumed["ended"] == "max_frames" and record["cpu_unmeasured_attempts"] == 1
     assert record["cpu_s"] == pytest.approx(resumed["cpu_s"])
     assert_continuous(out, record)
+
+
+def test_a_part_trained_runs_resume_state_is_committed_and_its_scratch_is_not():
+    # A session may get a fresh clone on another machine: what resumes a run must be in git.
+    import shutil
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    if shutil.which("git") is None or not (root / ".git").exists():
+        pytest.skip("not a git clone")
+    run = "results/some-sweep/runs/recipe-M3S3-s0"
+    paths = {f"{run}/{name}": kept for name, kept in (
+        ("checkpoint.pt", True), ("learner_metrics.csv", True), ("eval_pending/5000.msgpack", True),
+        ("eval.jsonl", True), ("logs/learner.log", True), ("sweep_run.json", True),
+        (".checkpoint.pt.1-2.tmp", False), ("eval_pending/.5000.msgpack.1-2.tmp", False), (".lock", False),
+        ("tb/events.out", False), ("learner_metrics.jsonl", False))}
+    paths["results/scale1/teacher/run/checkpoint.pt"] = False  # outside a sweep's runs: an experiment's
+    ignored = subprocess.run(["git", "check-ignore", "--no-index", "--stdin"], input="\n".join(paths), cwd=root,
+                             capture_output=True, text=True).stdout.split()
+    assert {p for p, kept in paths.items() if not kept} == set(ignored)

@@ -20,7 +20,9 @@ attempts; the seconds at an evaluation point are the seconds of the attempts bef
 that trained its weights plus, in that one, the time from its start to the learner row of those
 weights (learner_metrics.csv), so the evaluator's lag never counts. Its folder then keeps what
 recomputes every figure (eval.jsonl, eval.csv, config.json, summary.json, sweep_run.json, and
-gzipped learner_metrics.csv, up.log and logs/); the checkpoint is not committed (.gitignore).
+gzipped learner_metrics.csv, up.log and logs/) and its last checkpoint. A part-trained run's
+folder is committed with its checkpoint, learner_metrics.csv and eval_pending/ (.gitignore): the
+same command resumes it on a fresh clone, on another machine.
 """
 
 from __future__ import annotations
