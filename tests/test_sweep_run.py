@@ -246,3 +246,17 @@ def test_a_part_trained_runs_resume_state_is_committed_and_its_scratch_is_not():
     ignored = subprocess.run(["git", "check-ignore", "--no-index", "--stdin"], input="\n".join(paths), cwd=root,
                              capture_output=True, text=True).stdout.split()
     assert {p for p, kept in paths.items() if not kept} == set(ignored)
+
+
+def test_a_fresh_clone_knows_a_runs_frames_from_its_committed_learner_rows(tmp_path):
+    # learner_metrics.jsonl is not committed; the CSV of the same rows is (gzipped once the run is finished).
+    import gzip
+
+    table = b"version,frames,counts/episodes_trained\n1,2560,3\n2,5120,9\n3,51"  # the last row torn by a kill
+    assert run_state.frames_so_far(tmp_path) == 0
+    (tmp_path / "learner_metrics.csv.gz").write_bytes(gzip.compress(table))
+    assert run_state.frames_so_far(tmp_path) == 5120
+    (tmp_path / "learner_metrics.csv").write_bytes(table[:-4] + b"3,7680,12\n")  # a part-trained run's, whole
+    assert run_state.frames_so_far(tmp_path) == 7680
+    (tmp_path / "learner_metrics.jsonl").write_text('{"frames": 10240}\n')  # the live log, where there is one
+    assert run_state.frames_so_far(tmp_path) == 10240

@@ -75,8 +75,14 @@ def final_evaluated(run_dir: Path, episodes: int) -> bool:
 
 
 def frames_so_far(run_dir: Path) -> int:
-    """Learner frames from the last line of the learner's rows (0 if none yet)."""
+    """Learner frames from the last line of the learner's rows (0 if none yet): its JSONL log, or on a
+    fresh clone, where only the CSV of the same rows is committed, the CSV's (gzipped or not)."""
     path = run_dir / run_folder.jsonl(run_folder.LEARNER_METRICS)
+    if not path.exists():
+        table = run_dir / run_folder.csv(run_folder.LEARNER_METRICS)
+        table = table if table.exists() else table.with_name(table.name + ".gz")
+        rows = _columns(table, ("frames",), (_count,)) if table.exists() else []
+        return max(rows)[0] if rows else 0  # frames only grow: a row torn by a kill reads as fewer
     try:
         with path.open("rb") as f:
             f.seek(max(0, path.stat().st_size - 4096))
