@@ -165,3 +165,22 @@ def test_a_sweeps_hours_left_take_each_run_at_its_own_settings_pace(tmp_path):
     from lab.sweep.results import RUN_OVERHEAD_S
 
     assert swept["hours_left"] == pytest.approx((2400 + RUN_OVERHEAD_S + 4000 + RUN_OVERHEAD_S) / 3600)
+
+
+def test_a_part_trained_run_without_its_checkpoint_counts_as_not_started(tmp_path):
+    from lab.sweep.config import load_sweep, measure_sha
+    from lab.sweep.resumable import RUNS_DIR, STATE, run_id, sweep_progress
+
+    path = tmp_path / "s.toml"
+    path.write_text("[sweep]\ntasks = ['M1S1:0.5']\nseeds = 1\nmax_frames = 1_000_000\nresumable = true\n[settings.a.a2c]\nlr = 1e-3\n")
+    bench, settings, _, _ = load_sweep(path)
+    run = tmp_path / "out" / RUNS_DIR / run_id("a", "M1S1:0.5", 0)
+    run.mkdir(parents=True)
+    (run / STATE).write_text(json.dumps({"setting": "a", "sha": settings[0].sha, "measure": measure_sha(bench, "M1S1:0.5"),
+                                         "attempts": [{"seconds": 400.0, "frames": [0, 300_000]}]}))
+    (run / "learner_metrics.csv").write_text("version,frames\n1,300000\n")
+    swept = sweep_progress(tmp_path / "out", path)
+    assert swept["part_trained"][0]["afresh"] and swept["frames_left"] == 1_000_000
+    (run / "checkpoint.pt").write_bytes(b"")
+    swept = sweep_progress(tmp_path / "out", path)
+    assert not swept["part_trained"][0]["afresh"] and swept["frames_left"] == 700_000

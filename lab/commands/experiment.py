@@ -197,7 +197,8 @@ def _echo_sweep(swept: dict, rate: dict, hours: float, json_out: bool) -> None:
     typer.echo(f"sweep: {swept['done']} of {swept['planned']} runs finished, {len(swept['part_trained'])} part-trained")
     for r in swept["part_trained"]:
         typer.echo(f"  {r['run']}: {r['frames']:,} of {r['max_frames']:,} frames, {r['attempts']} attempt"
-                   f"{'s' * (r['attempts'] != 1)}, {r['seconds'] / 3600:.2f} h{' (an attempt open: training now, or its sweep was killed)' if r['open'] else ''}; "
+                   f"{'s' * (r['attempts'] != 1)}, {r['seconds'] / 3600:.2f} h{' (an attempt open: training now, or its sweep was killed)' if r['open'] else ''}"
+                   f"{' (no checkpoint: the next command trains it afresh)' if r['afresh'] else ''}; "
                    f"latest evaluation {r['latest']}")
     typer.echo(f"throughput: {rate['fps']:,.0f} frames/s over {rate['training_s'] / 3600:.2f} h of training in the last "
                f"{hours:g} h; at most {swept['frames_left'] / 1e6:.1f}M frames to go"

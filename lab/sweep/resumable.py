@@ -367,7 +367,10 @@ def sweep_state(out: Path, bench: SweepConfig, settings: list) -> dict:
             left.append({"sha": s.sha, "measure": measure_sha(bench, task), "frames": 0})
             continue
         closed = [a for a in state["attempts"] if a["seconds"] is not None and a.get("frames")]
-        left.append({"sha": s.sha, "measure": measure_sha(bench, task), "frames": run_state.frames_so_far(run_dir),
+        open_now = state["attempts"][-1]["seconds"] is None
+        # Without a checkpoint (lost with another machine's disk) the next command trains it afresh.
+        afresh = not open_now and not (run_dir / run_folder.CHECKPOINT).exists()
+        left.append({"sha": s.sha, "measure": measure_sha(bench, task), "frames": 0 if afresh else run_state.frames_so_far(run_dir),
                      "seconds_so_far": sum(a["seconds"] for a in closed),
                      "frames_in_attempts": sum(a["frames"][1] - a["frames"][0] for a in closed)})
         rows = eval_rows(run_dir)
@@ -375,7 +378,7 @@ def sweep_state(out: Path, bench: SweepConfig, settings: list) -> dict:
         subtask = parse_task(task)[0]
         runs.append({"run": run_dir.name, "frames": run_state.frames_so_far(run_dir), "max_frames": bench.max_frames,
                      "attempts": len(state["attempts"]), "seconds": sum(a["seconds"] or 0.0 for a in state["attempts"]),
-                     "open": state["attempts"][-1]["seconds"] is None, "latest": latest_text(rows, subtask),
+                     "open": open_now, "afresh": afresh, "latest": latest_text(rows, subtask),
                      "latest_frames": last.get("frames"), **{p: success(last, subtask, p) for p in POLICIES}})
     return {"planned": len(planned), "done": len(planned) - len(todo), "part_trained": runs, "left": left}
 
