@@ -332,8 +332,8 @@ def test_trainer_on_a_device_matches_the_cpu(device):
         np.testing.assert_allclose(array, ref.weights("sync").params[name], rtol=1e-4, atol=1e-5)
 
 
-@pytest.mark.parametrize("use_memory", [False, True])
-def test_the_learner_replays_what_the_worker_did(use_memory):
+@pytest.mark.parametrize("use_memory, memory_skip", [(False, False), (True, False), (True, True)])
+def test_the_learner_replays_what_the_worker_did(use_memory, memory_skip):
     # The learner's pass over a rollout must give the log-probabilities the worker acted with:
     # with memory, from the state the worker carried into the rollout, and from zero after an
     # episode ended inside it (3-step episodes in 5-step rollouts).
@@ -343,7 +343,7 @@ def test_the_learner_replays_what_the_worker_did(use_memory):
     from common.rl.rollout import EnvSlots, collect
 
     torch.manual_seed(0)
-    policy = Policy(ModelConfig(use_memory=use_memory, memory_size=16), seed=1)
+    policy = Policy(ModelConfig(use_memory=use_memory, memory_skip=memory_skip, memory_size=16), seed=1)
     slots = EnvSlots(4, "M1S1", seed=2, make_env=lambda s: HouseholdEnv(subtask=s, max_steps=3))
     memory, ended = policy.initial_memory(4), []
 

@@ -161,6 +161,26 @@ def test_a_layer_normed_block_is_one_function_per_observation_and_ignores_its_co
     assert isinstance(block.norm1, nn.GroupNorm) and block.norm1.num_groups == 1
 
 
+def test_memory_skip_lets_the_heads_read_the_view_past_a_memory_that_does_not_vary():
+    # A memory whose output is the same for every observation (as measured in results/student-gradients/)
+    # leaves the heads blind; with memory_skip they read the LSTM's input beside its output.
+    images, directions, tokens = make_obs(6)
+    logits = {}
+    for skip in (False, True):
+        torch.manual_seed(0)
+        model = ACModel(ModelConfig(**SIZES, use_memory=True, memory_size=8, memory_skip=skip)).eval()
+        joint = model.memory_rnn.input_size
+        assert model.actor[0].in_features == model.critic[0].in_features == 8 + (joint if skip else 0)
+        with torch.no_grad():
+            for p in model.memory_rnn.parameters():
+                p.zero_()  # h = o * tanh(c) with every gate at sigmoid(0): the same for any input
+            dist, _, memory = model(images, directions, tokens, model.initial_memory(6))
+        assert memory.shape == (6, 16)  # the memory carried between steps is the LSTM's, skip or not
+        logits[skip] = dist.logits
+    assert torch.allclose(logits[False], logits[False][:1].expand(6, -1))  # blind
+    assert not torch.allclose(logits[True], logits[True][:1].expand(6, -1), atol=1e-4)
+
+
 def test_film_blocks_condition_the_view_on_the_mission_and_learn():
     torch.manual_seed(0)
     model = ACModel(ModelConfig(**SMALL)).eval()
@@ -237,6 +257,8 @@ def test_new_models_round_trip_over_the_wire_arrays(options):
     ({"film_blocks": True}, "ModelConfig.film_blocks must be an integer >= 0"),
     ({"film_blocks": 2, "film_residual": "yes"}, "ModelConfig.film_residual must be true or false"),
     ({"film_residual": False}, "ModelConfig.film_residual = false needs film_blocks >= 1"),
+    ({"memory_skip": True}, "ModelConfig.memory_skip = true needs use_memory = true"),
+    ({"use_memory": True, "memory_skip": 1}, "ModelConfig.memory_skip must be true or false"),
     ({"conv_stem": "endpool", "conv_channels": ()}, "ModelConfig.conv_channels must be a tuple of integers >= 1"),
     ({"conv_stem": "endpool", "conv_channels": (8, 0)}, "ModelConfig.conv_channels must be a tuple of integers >= 1"),
     ({"conv_stem": "endpool", "conv_channels": [8, 8]}, "ModelConfig.conv_channels must be a tuple"),

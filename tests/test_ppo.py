@@ -154,8 +154,8 @@ def test_each_epoch_trains_on_every_sample_once(monkeypatch, use_memory, recurre
 
 
 
-@pytest.mark.parametrize("use_memory", [False, True])
-def test_the_first_epoch_starts_at_ratio_one_on_on_policy_data(monkeypatch, use_memory):
+@pytest.mark.parametrize("use_memory, memory_skip", [(False, False), (True, False), (True, True)])
+def test_the_first_epoch_starts_at_ratio_one_on_on_policy_data(monkeypatch, use_memory, memory_skip):
     # Old log-probs that the model itself gives (as a worker's, on-policy): the first minibatch,
     # before any step, has pi / pi_old = 1 everywhere; the second epoch, after one, does not.
     import common.rl.ppo as ppo
@@ -168,7 +168,7 @@ def test_the_first_epoch_starts_at_ratio_one_on_on_policy_data(monkeypatch, use_
 
     real = ppo.ppo_loss
     monkeypatch.setattr(ppo, "ppo_loss", spy)
-    model = make_model(use_memory=use_memory, memory_size=16)
+    model = make_model(use_memory=use_memory, memory_skip=memory_skip, memory_size=16)
     rollout = memory_rollout() if use_memory else make_rollout(T=5, B=4)
     rollout.actions = np.random.default_rng(1).integers(0, 5, (5, 4)).astype(np.uint8)
     with torch.no_grad():

@@ -254,8 +254,8 @@ def evaluate(model: nn.Module, rollout: Rollout, chunk: int | None = None, from_
         out, _ = lstm_sequences(model.memory_rnn, torch.cat([x[T - length:], x_last.unsqueeze(0)]), memory,
                                 torch.cat([dones[T - length:], no_done]), final=False)
         h_last, out, starts = out[length], torch.cat([*outs, out[:length]]), torch.stack(starts)
-    dist, values = model.heads(out)
-    return dist, values, model.heads(h_last)[1].detach(), starts
+    dist, values = model.heads(model.after_memory(x, out))
+    return dist, values, model.heads(model.after_memory(x_last, h_last))[1].detach(), starts
 
 
 def update(model: nn.Module, optimizer: torch.optim.Optimizer, rollout: Rollout, cfg: A2CConfig,

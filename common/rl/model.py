@@ -39,7 +39,7 @@ class ACModel(ImageEncoder):
             # nn.LSTM, not LSTMCell: the learner runs whole sequences in one call (common.rl.recurrence).
             self.memory_rnn = nn.LSTM(joint_size, cfg.memory_size)
             self.register_load_state_dict_pre_hook(_lstm_cell_names)
-            joint_size = cfg.memory_size
+            joint_size = cfg.memory_size + (joint_size if cfg.memory_skip else 0)
         # "projected by a fully-connected layer respectively to output the actor's and the
         # critic's prediction" (section 2.2).
         self.actor = nn.Sequential(
@@ -92,6 +92,11 @@ class ACModel(ImageEncoder):
         # validate_args=False: the logits come from the net; the check costs ~50 us per call.
         return Categorical(logits=self.actor(x), validate_args=False), self.critic(x).squeeze(-1)
 
+    def after_memory(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        """What the heads read from the LSTM's input x [..., F] and output h [..., H]: h, or with
+        memory_skip both side by side."""
+        return torch.cat([h, x], dim=-1) if self.cfg.memory_skip else h
+
     def encode(self, images: torch.Tensor, directions: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
         """The non-recurrent joint embedding [B, F]: the view's conv, the mission's text, the direction's
         embedding side by side; with use_memory, the LSTM's input at each step."""
@@ -112,7 +117,7 @@ class ACModel(ImageEncoder):
         lstm = self.memory_rnn
         h, c = torch.lstm_cell(x, (h.contiguous(), c.contiguous()), lstm.weight_ih_l0, lstm.weight_hh_l0,
                                lstm.bias_ih_l0, lstm.bias_hh_l0)
-        return h, torch.cat([h, c], dim=1)
+        return self.after_memory(x, h), torch.cat([h, c], dim=1)
 
 
 def _lstm_cell_names(module, state_dict, prefix, *_) -> None:

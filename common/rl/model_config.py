@@ -78,6 +78,9 @@ class ModelConfig:
     """Run a one-layer LSTM over the joint embedding (beyond the paper, which is memoryless)."""
     memory_size: int = 128
     """LSTM hidden size; the memory tensor is [B, 2 * memory_size] (h and c side by side)."""
+    memory_skip: bool = False
+    """With use_memory, the actor and the critic read the LSTM's input (the joint embedding) beside
+    its output: what the memoryless model sees reaches them without passing the memory's gates."""
     film: bool = False
     """Condition the stem's conv layers after the first (the second and third with lowpool) on the
     mission (FiLM, Perez et al. 2018): the mission's GRU state scales and shifts their channels
@@ -98,7 +101,7 @@ class ModelConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"ModelConfig.{name} must be an integer >= 1, got {value!r}")
-        for name in ("use_memory", "film", "film_residual"):
+        for name in ("use_memory", "memory_skip", "film", "film_residual"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"ModelConfig.{name} must be true or false, got {getattr(self, name)!r}")
         for name, allowed in (("cell_embedding", ("concat", "bow")), ("conv_stem", ("lowpool", "endpool")),
@@ -117,5 +120,7 @@ class ModelConfig:
                              f"must have two or more, got {channels!r}")
         if isinstance(self.film_blocks, bool) or not isinstance(self.film_blocks, int) or self.film_blocks < 0:
             raise ValueError(f"ModelConfig.film_blocks must be an integer >= 0, got {self.film_blocks!r}")
+        if self.memory_skip and not self.use_memory:
+            raise ValueError("ModelConfig.memory_skip = true needs use_memory = true (it skips the memory)")
         if not self.film_residual and self.film_blocks == 0:
             raise ValueError("ModelConfig.film_residual = false needs film_blocks >= 1 (it is the FiLM blocks' skip)")

@@ -185,7 +185,8 @@ def update(model: nn.Module, optimizer: torch.optim.Optimizer, rollout: Rollout,
                 x = model.encode(images[t, env].flatten(0, 1), directions[t, env].flatten(0, 1),
                                  model.encode_text(tokens[t, env].flatten(0, 1))).view(R, len(chunks), -1)
                 if starts is not None:
-                    x, _ = lstm_sequences(model.memory_rnn, x, starts[chunks // B, env], dones[t, env], final=False)
+                    h, _ = lstm_sequences(model.memory_rnn, x, starts[chunks // B, env], dones[t, env], final=False)
+                    x = model.after_memory(x, h)
                 dist, values = model.heads(x)  # over R x n
                 loss, stats = ppo_loss(dist, values, actions[t, env], old_logp[t, env], old_values[t, env],
                                        advantages[t, env], returns[t, env], cfg)
