@@ -221,3 +221,17 @@ def test_the_layer_normed_preset_measures_on_m3s3_as_the_diagnosis():
     normed = preset | {"model": preset["model"] | {"conv_norm": "layer"}}
     assert tables["recipe-layernorm-lr1e-3"] == normed
     assert tables["recipe-layernorm"] == normed | {"ppo": normed["ppo"] | {"lr": 1e-4}}
+
+
+def test_the_memory_skip_settings_are_the_memory_runs_with_the_skip_measured_as_the_diagnosis():
+    bench, settings, _, rule = load_sweep("configs/sweeps/student-skip.toml")
+    diagnosis_bench, diagnosis, _, diagnosis_rule = load_sweep("configs/sweeps/student-diagnosis.toml")
+    assert (bench, rule) == (diagnosis_bench, diagnosis_rule)
+    t20 = next(s for s in load_sweep("configs/sweeps/student-next2.toml")[1] if s.name == "a2c-mem-T20").tables
+    mem = next(s for s in diagnosis if s.name == "a2c-mem").tables
+    tables = {s.name: s.tables for s in settings}
+
+    def skipped(t):
+        return t | {"model": t["model"] | {"memory_skip": True}}
+
+    assert tables == {"a2c-mem-skip": skipped(mem), "a2c-mem-skip-T20": skipped(t20)}
