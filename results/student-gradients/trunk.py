@@ -16,7 +16,8 @@ with torch.no_grad():
     text = model.encode_text(as_tensor(rollout.tokens.reshape(-1, rollout.tokens.shape[-1]), "cpu"))
     img = model.encode_image(images, text)
     x = model.encode(images, dirs, text)
-    h, mem = model.features(images, dirs, text, torch.zeros(len(images), 2 * model.cfg.memory_size))
+    _, mem = model.features(images, dirs, text, torch.zeros(len(images), 2 * model.cfg.memory_size))
+    h = mem[:, :model.cfg.memory_size]  # the LSTM's own output (with memory_skip the heads read it beside x)
     lstm = model.memory_rnn
     gates = x @ lstm.weight_ih_l0.T + lstm.bias_ih_l0 + lstm.bias_hh_l0
     sat = (gates.abs() > 15).float().mean()
