@@ -370,13 +370,14 @@ def sweep_state(out: Path, bench: SweepConfig, settings: list) -> dict:
         open_now = state["attempts"][-1]["seconds"] is None
         # Without a checkpoint (lost with another machine's disk) the next command trains it afresh.
         afresh = not open_now and not (run_dir / run_folder.CHECKPOINT).exists()
-        left.append({"sha": s.sha, "measure": measure_sha(bench, task), "frames": 0 if afresh else run_state.frames_so_far(run_dir),
+        trained = run_state.frames_so_far(run_dir)
+        left.append({"sha": s.sha, "measure": measure_sha(bench, task), "frames": 0 if afresh else trained,
                      "seconds_so_far": sum(a["seconds"] for a in closed),
                      "frames_in_attempts": sum(a["frames"][1] - a["frames"][0] for a in closed)})
         rows = eval_rows(run_dir)
         last = rows[-1] if rows else {}
         subtask = parse_task(task)[0]
-        runs.append({"run": run_dir.name, "frames": run_state.frames_so_far(run_dir), "max_frames": bench.max_frames,
+        runs.append({"run": run_dir.name, "frames": trained, "max_frames": bench.max_frames,
                      "attempts": len(state["attempts"]), "seconds": sum(a["seconds"] or 0.0 for a in state["attempts"]),
                      "open": open_now, "afresh": afresh, "latest": latest_text(rows, subtask),
                      "latest_frames": last.get("frames"), **{p: success(last, subtask, p) for p in POLICIES}})
