@@ -249,7 +249,7 @@ def evaluate(
 ):
     """Success rate, mean return and length of a checkpoint on held-out layouts, per subtask and policy, and
     how the episodes ended (success, wrong object, wrong appliance, timeout) by mission kind, target room,
-    room word and room count.
+    room word, room count and the doors on the way (none, open, closed).
 
     A checkpoint holds its model's options ([model]); --config's [model] is read only for one
     written without them (before tscl kept them).

@@ -45,6 +45,36 @@ def test_a_switch_needs_its_room_word_where_its_appliance_type_is_in_another_roo
     assert record(two_lights, {"outcome": "timeout"}, 0.0, True).room_word == "needed"
 
 
+def _three_rooms(agent, doors):
+    """A kitchen (0..6 x 0..6), a bedroom right of it (6..12) and a bathroom below the bedroom (6..12 x 6..12),
+    the doors in their shared walls; the target is a light in the bathroom."""
+    rooms = [{"type": "kitchen", "top_left": [0, 0], "width": 7, "height": 7},
+             {"type": "bedroom", "top_left": [6, 0], "width": 7, "height": 7},
+             {"type": "bathroom", "top_left": [6, 6], "width": 7, "height": 7}]
+    light = {"type": "light", "room": "bathroom", "pos": [9, 10]}
+    return {"mission_kind": "switch", "target": {**light, "color": None}, "rooms": rooms, "objects": [],
+            "appliances": [light], "agent": {"pos": list(agent), "dir": 0},
+            "doors": [{"pos": [6, 3], "open": doors[0]}, {"pos": [9, 6], "open": doors[1]}]}
+
+
+def test_the_doors_facet_reads_the_doors_on_the_way_to_the_targets_room():
+    def doors(agent, state):
+        return record(_three_rooms(agent, state), {"outcome": "timeout"}, 0.0, True).doors
+
+    kitchen, bedroom, bathroom = (2, 2), (8, 2), (8, 9)
+    assert doors(bathroom, (False, False)) == "none"  # the target's own room: no door on the way
+    assert doors(bedroom, (False, True)) == "open"  # only the bedroom-bathroom door is on the way
+    assert doors(bedroom, (True, False)) == "closed"
+    assert doors(kitchen, (True, True)) == "open"
+    assert doors(kitchen, (False, True)) == "closed" and doors(kitchen, (True, False)) == "closed"
+    # A reset info without doors (an older description) has no doors facet; a door joining nothing is ignored.
+    no_doors = {k: v for k, v in _three_rooms(kitchen, (True, True)).items() if k != "doors"}
+    assert record(no_doors, {}, 0.0, True).doors is None
+    cut_off = _three_rooms(kitchen, (True, True))
+    cut_off["doors"] = [{"pos": [6, 3], "open": True}, {"pos": [1, 1], "open": False}]
+    assert record(cut_off, {}, 0.0, True).doors is None  # no door joins the bedroom to the bathroom
+
+
 def test_the_start_room_is_the_one_whose_inside_holds_the_agent():
     # x = 6 is the wall the two rooms share: x = 5 is the kitchen's last column, 7 the bedroom's first.
     assert record(_house(agent=(5, 1), objects=[RED_CUP_KITCHEN], target=RED_CUP_KITCHEN), {}, 0, True).target_room == "same"
@@ -66,10 +96,12 @@ def test_an_environment_that_does_not_describe_itself_still_counts_without_facet
 
 
 def test_counts_by_facet():
-    records = [Record(outcome="success", kind="fetch", target_room="same", room_word="not_needed", rooms="1"),
-               Record(outcome="wrong_object", kind="fetch", target_room="other", room_word="needed", rooms="3"),
-               Record(outcome="wrong_appliance", kind="switch", target_room="other", room_word="needed", rooms="3"),
-               Record(outcome="wrong_appliance", kind="switch", target_room="other", room_word="needed", rooms="4")]
+    records = [Record(outcome="success", kind="fetch", target_room="same", room_word="not_needed", rooms="1", doors="none"),
+               Record(outcome="wrong_object", kind="fetch", target_room="other", room_word="needed", rooms="3", doors="open"),
+               Record(outcome="wrong_appliance", kind="switch", target_room="other", room_word="needed", rooms="3",
+                      doors="closed"),
+               Record(outcome="wrong_appliance", kind="switch", target_room="other", room_word="needed", rooms="4",
+                      doors="closed")]
     counts = count(records)
     assert counts["episodes"] == 4 and counts["all"]["wrong_appliance"] == 2 and counts["all"]["failure"] == 0
     assert counts["kind"]["switch"] == {"success": 0, "wrong_object": 0, "wrong_appliance": 2, "timeout": 0}
@@ -77,6 +109,7 @@ def test_counts_by_facet():
     assert counts["target_room"]["other"]["wrong_appliance"] == 2 and counts["target_room"]["same"]["success"] == 1
     assert counts["room_word"]["needed"] == {"success": 0, "wrong_object": 1, "wrong_appliance": 2, "timeout": 0}
     assert counts["rooms"]["3"]["wrong_object"] == 1 and counts["rooms"]["2"] == dict.fromkeys(outcomes.HOUSEHOLD_OUTCOMES, 0)
+    assert counts["doors"]["closed"]["wrong_appliance"] == 2 and counts["doors"]["none"]["success"] == 1
     # Flat: every fixed name, none other, and the same numbers.
     flat_counts = flat(counts)
     assert list(flat_counts) == list(flat_names())
@@ -94,7 +127,27 @@ def _truth(env) -> Record:
     twins = [c for c in env.grid.grid if isinstance(c, kind) and c is not env.target and c.type == env.target.type
              and (kind is Appliance or c.color == env.target.color)]
     return Record(outcome="success", kind=env.mission_kind, target_room="same" if start == target_room else "other",
-                  room_word="needed" if twins else "not_needed", rooms=str(len(env.rooms)))
+                  room_word="needed" if twins else "not_needed", rooms=str(len(env.rooms)),
+                  doors=_doors_by_flood(env, start == target_room))
+
+
+def _doors_by_flood(env, same_room: bool) -> str:
+    """none, open or closed, from the grid: can the agent's cell reach the target's without crossing a closed
+    door (walls stop the fill; everything else lets it through, the question being the rooms, not the path)?"""
+    from minigrid.core.world_object import Door, Wall
+
+    if same_room:
+        return "none"
+    seen, frontier = {tuple(env.agent_pos)}, [tuple(env.agent_pos)]
+    while frontier:
+        x, y = frontier.pop()
+        for nxt in ((x + 1, y), (x - 1, y), (x, y + 1), (x, y - 1)):
+            cell = env.grid.get(*nxt)
+            if nxt in seen or isinstance(cell, Wall) or (isinstance(cell, Door) and not cell.is_open):
+                continue
+            seen.add(nxt)
+            frontier.append(nxt)
+    return "open" if tuple(env.target.cur_pos) in seen else "closed"
 
 
 def test_real_episodes_are_classified_as_their_houses_are():
@@ -117,6 +170,8 @@ def test_real_episodes_are_classified_as_their_houses_are():
     assert 0.5 < sum(counts["target_room"]["other"].values()) / 300 < 0.7
     assert 0.18 < sum(counts["room_word"]["needed"].values()) / 300 < 0.38
     assert 0.65 < kinds["fetch"] / 300 < 0.85 and {r.rooms for r in records} == {"2", "3", "4"}
+    # ... and 36% of its plans open a closed door (a tree of rooms: only a closed door on the way makes it open one).
+    assert 0.26 < sum(counts["doors"]["closed"].values()) / 300 < 0.46
 
 
 @pytest.mark.parametrize("subtask", ["M3S3", "M1S1"])

@@ -16,6 +16,9 @@ Facets (docs/metrics.md):
               type is elsewhere in the house, which the ambiguity rule of common.env.missions allows
               only for templates that name the room); not_needed otherwise
   rooms       1..4, the rooms of the house
+  doors       the doors between the agent's start room and the target's, as the episode starts: none (the
+              same room), open (every one open), closed (at least one closed: the agent must toggle it);
+              only where the reset info lists the doors
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ FACETS: dict[str, tuple[str, ...]] = {
     "target_room": ("same", "other"),
     "room_word": ("needed", "not_needed"),
     "rooms": ("1", "2", "3", "4"),
+    "doors": ("none", "open", "closed"),
 }
 """Each facet's values, in the order tables show them."""
 _DESCRIPTION_KEYS = ("mission_kind", "target", "rooms", "objects", "appliances", "agent")
@@ -52,6 +56,8 @@ class Record:
     """needed or not_needed."""
     rooms: str | None = None
     """Rooms in the house, "1".."4"."""
+    doors: str | None = None
+    """none, open or closed: the doors on the way from the start room to the target's."""
 
     def facet(self, name: str) -> str | None:
         return getattr(self, name)
@@ -75,10 +81,13 @@ def record(reset_info: Any, final_info: dict, reward: float, truncated: bool) ->
             and reset_info["mission_kind"] in FACETS["kind"]):
         return Record(outcome=outcome)
     rooms, target = reset_info["rooms"], reset_info["target"]
+    start = _room_of(rooms, reset_info["agent"]["pos"])
     return Record(outcome=outcome, kind=reset_info["mission_kind"],
-                  target_room="same" if _room_of(rooms, reset_info["agent"]["pos"]) == target["room"] else "other",
+                  target_room="same" if start == target["room"] else "other",
                   room_word="needed" if _needs_room_word(reset_info) else "not_needed",
-                  rooms=str(len(rooms)) if str(len(rooms)) in FACETS["rooms"] else None)
+                  rooms=str(len(rooms)) if str(len(rooms)) in FACETS["rooms"] else None,
+                  doors=_doors_on_way(rooms, reset_info["doors"], start, target["room"])
+                  if isinstance(reset_info.get("doors"), list) else None)
 
 
 def _room_of(rooms: list[dict], pos: list[int]) -> str | None:
@@ -89,6 +98,33 @@ def _room_of(rooms: list[dict], pos: list[int]) -> str | None:
         if left < x < left + w - 1 and top < y < top + h - 1:
             return r["type"]
     return None
+
+
+def _doors_on_way(rooms: list[dict], doors: list[dict], start: str | None, goal: str) -> str | None:
+    """none, open or closed: the doors on the one way through the house's tree of rooms from `start` to
+    `goal` (None where the start is in no room or no way joins them)."""
+    if start == goal:
+        return "none"
+    links: dict[str, list[tuple[str, bool]]] = {}
+    for d in doors:
+        (x, y), is_open = d["pos"], bool(d["open"])
+        # A door joins the two rooms whose insides hold its neighbours across the wall.
+        for a, b in (((x - 1, y), (x + 1, y)), ((x, y - 1), (x, y + 1))):
+            ra, rb = _room_of(rooms, list(a)), _room_of(rooms, list(b))
+            if ra is not None and rb is not None and ra != rb:
+                links.setdefault(ra, []).append((rb, is_open))
+                links.setdefault(rb, []).append((ra, is_open))
+    closed_on_way = {start: False}
+    frontier = [start]
+    while frontier:
+        room = frontier.pop()
+        for nxt, is_open in links.get(room, ()):
+            if nxt not in closed_on_way:
+                closed_on_way[nxt] = closed_on_way[room] or not is_open
+                frontier.append(nxt)
+    if goal not in closed_on_way:
+        return None
+    return "closed" if closed_on_way[goal] else "open"
 
 
 def _needs_room_word(info: dict) -> bool:

@@ -15,7 +15,7 @@ import numpy as np
 from common.wire import topics
 
 MAX_NAME = 64
-MAX_MAP_ENTRIES = 1024
+MAX_MAP_ENTRIES = 2048
 """Entries of a name -> number map: an evaluation's metrics on every subtask with outcome counts (docs/metrics) fit."""
 _ALLOWED_DTYPES = {"uint8", "int32", "int64", "float32", "bool"}
 

@@ -2,7 +2,8 @@
 
 From each run folder's eval.jsonl (`outcomes`, counted by `common.rl.outcomes`), one row per run and
 policy: the share of every outcome, and the facets the household's diagnosis reads (the target
-in the agent's start room or in another, switch missions, missions whose room word is needed).
+in the agent's start room or in another, behind open doors or a closed one, switch missions,
+missions whose room word is needed).
 An environment that does not describe its episodes (a BabyAI level) has no facets: "-".
 """
 
@@ -14,6 +15,7 @@ from common.rl.outcomes import HOUSEHOLD_OUTCOMES, OUTCOMES
 
 POLICIES = ("greedy", "sampled")
 COLUMNS = (("target_room", "same", "success"), ("target_room", "other", "success"),
+           ("doors", "open", "success"), ("doors", "closed", "success"),
            ("kind", "switch", "wrong_appliance"), ("room_word", "needed", "wrong_appliance"))
 """(facet, value, outcome): the share of that outcome among the episodes of that facet value."""
 
