@@ -1,4 +1,4 @@
-"""[env] count_bonus: an episodic count bonus on the learner's rewards, never on returns or successes."""
+"""[env] count_bonus and wrong_end_penalty: shaping of the learner's rewards, never of returns or successes."""
 
 from __future__ import annotations
 
@@ -71,12 +71,90 @@ def test_the_record_names_the_bonus_and_other_processes_refuse_another():
             EnvConfig(count_bonus=bad)
 
 
-def test_an_env_without_an_agent_position_cannot_take_the_bonus(tmp_path):
-    env_id = "TsclTestNoAgentPos-v0"
-    if env_id not in registry:
-        register(id=env_id, entry_point=_Odd.Base)
+def _ends(env, steps, seed):
+    """Random steps through `env` (reset after each end): (reward, terminated, truncated, outcome, bonus) of each."""
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    out = []
+    for i in range(steps):
+        _, reward, terminated, truncated, info = env.step(int(rng.integers(env.action_space.n)))
+        out.append((reward, terminated, truncated, info.get("outcome"), info.get("bonus")))
+        if terminated or truncated:
+            env.reset(seed=seed + 1 + i)
+    return out
+
+
+def test_a_wrong_end_costs_the_penalty_and_nothing_else_does():
+    kwargs = {"max_steps": 30}  # timeouts too, in a few hundred steps
+    plain = _ends(make_env(EnvConfig(kwargs=kwargs), "M3S3"), 3000, seed=5)
+    shaped = _ends(make_env(EnvConfig(kwargs=kwargs, wrong_end_penalty=0.25), "M3S3"), 3000, seed=5)
+    assert [s[:4] for s in shaped] == [p[:4] for p in plain]  # the env's rewards, ends and outcomes
+    by_outcome = {}
+    for _, _, _, outcome, bonus in shaped:
+        by_outcome.setdefault(outcome, set()).add(bonus)
+    assert by_outcome["wrong_object"] == {-0.25} and by_outcome["wrong_appliance"] == {-0.25}
+    assert by_outcome["success"] == by_outcome["timeout"] == by_outcome[None] == {None}
+    # With the count bonus too, the two terms add on a wrong end's step.
+    both = _ends(make_env(EnvConfig(kwargs=kwargs, count_bonus=0.1, wrong_end_penalty=0.25), "M3S3"), 3000, seed=5)
+    counted = _ends(make_env(EnvConfig(kwargs=kwargs, count_bonus=0.1), "M3S3"), 3000, seed=5)
+    for (_, _, _, outcome, b), (_, _, _, _, c) in zip(both, counted):
+        assert b == pytest.approx(c - (0.25 if outcome in ("wrong_object", "wrong_appliance") else 0.0))
+
+
+def test_another_environments_failure_is_a_wrong_end(tmp_path):
+    # An environment that ends every episode at once without a reward: the factory names that a failure.
+    grid = _odd_grid(tmp_path)
+    for _, terminated, _, outcome, bonus in _ends(make_env(EnvConfig(grid_file=str(grid), wrong_end_penalty=0.5),
+                                                           _ODD_ID), 5, seed=0):
+        assert terminated and outcome == "failure" and bonus == -0.5
+
+
+def test_env_slots_train_on_the_penalty_and_report_the_envs_returns():
+    runs = {}
+    for penalty in (0.0, 0.3):
+        slots = EnvSlots(4, "M2S2", seed=3, make_env=lambda s, p=penalty: make_env(EnvConfig(wrong_end_penalty=p), s))
+        rng = np.random.default_rng(1)
+        rewards, ended = [], []
+        for _ in range(400):
+            r, done, e = slots.step(rng.integers(5, size=4))
+            rewards.append(r)
+            ended += e
+        runs[penalty] = np.array(rewards), ended
+    (plain, plain_ends), (shaped, shaped_ends) = runs[0.0], runs[0.3]
+    assert [(e.ret, e.success, e.length) for e in plain_ends] == [(e.ret, e.success, e.length) for e in shaped_ends]
+    extra = shaped - plain
+    wrong = sum(e.outcome in ("wrong_object", "wrong_appliance") for e in shaped_ends)
+    assert np.all(np.isclose(extra, 0.0) | np.isclose(extra, -0.3)) and (extra < 0).sum() >= 1
+    assert (extra < 0).sum() == wrong  # each wrong end is charged once, and nothing else
+
+
+def test_the_record_names_the_penalty_and_other_processes_refuse_another():
+    assert "wrong_end_penalty" not in record(EnvConfig(count_bonus=0.01))
+    ours = record(EnvConfig(wrong_end_penalty=0.1))
+    assert ours["wrong_end_penalty"] == "0.1"
+    check_same(ours, record(EnvConfig(wrong_end_penalty=0.1)), "same")
+    for other in (EnvConfig(), EnvConfig(wrong_end_penalty=0.2)):
+        with pytest.raises(ValueError, match="^env.wrong_end_penalty: the learner's weights are for another environment"):
+            check_same(ours, record(other), "the learner's weights")
+    for bad in (-0.1, float("inf"), False, "0.1"):
+        with pytest.raises(ValueError, match="env.wrong_end_penalty must be a finite number >= 0"):
+            EnvConfig(wrong_end_penalty=bad)
+
+
+_ODD_ID = "TsclTestNoAgentPos-v0"
+
+
+def _odd_grid(tmp_path) -> Path:
+    """A grid whose one subtask is _Odd.Base: no agent_pos, every step ends the episode with reward 0."""
+    if _ODD_ID not in registry:
+        register(id=_ODD_ID, entry_point=_Odd.Base)
     grid = tmp_path / "odd.toml"
-    grid.write_text(f'subtasks = ["{env_id}"]\ntarget = "{env_id}"\n\n[trajectories]\nA = ["{env_id}"]\n')
+    grid.write_text(f'subtasks = ["{_ODD_ID}"]\ntarget = "{_ODD_ID}"\n\n[trajectories]\nA = ["{_ODD_ID}"]\n')
+    return grid
+
+
+def test_an_env_without_an_agent_position_cannot_take_the_bonus(tmp_path):
+    env_id, grid = _ODD_ID, _odd_grid(tmp_path)
     check_contract(EnvConfig(grid_file=str(grid)), ModelConfig(n_actions=7))
     with pytest.raises(ValueError, match=f"env: {env_id} has no agent_pos .* env.count_bonus needs one"):
         check_contract(EnvConfig(grid_file=str(grid), count_bonus=0.01), ModelConfig(n_actions=7))
@@ -86,7 +164,7 @@ def test_an_env_without_an_agent_position_cannot_take_the_bonus(tmp_path):
 
 @pytest.mark.integration
 @pytest.mark.timeout(180)
-def test_tscl_up_trains_on_the_bonus_while_episodes_report_the_envs_returns(procs, endpoint, tmp_path):
+def test_tscl_up_trains_on_the_shaping_while_episodes_report_the_envs_returns(procs, endpoint, tmp_path):
     import json
     import threading
 
@@ -96,7 +174,7 @@ def test_tscl_up_trains_on_the_bonus_while_episodes_report_the_envs_returns(proc
     from tests.conftest import connect_to_up
 
     config = tmp_path / "bonus.toml"
-    config.write_text("[env]\ncount_bonus = 0.05\n")
+    config.write_text("[env]\ncount_bonus = 0.05\nwrong_end_penalty = 0.2\n")
     run_dir = tmp_path / "run"
     up = procs.start("up", "--config", str(config), "--frames", "4000", "--subtask", "M1S1", "--workers", "1",
                      "--envs-per-worker", "8", "--no-progress", "--listen", endpoint, "--run-dir", str(run_dir), name="up")
@@ -118,9 +196,12 @@ def test_tscl_up_trains_on_the_bonus_while_episodes_report_the_envs_returns(proc
     finally:
         session.close()
     trained = np.concatenate([r.ravel() for r in rewards])
-    # The env rewards only a success (at most 1, once an episode); the bonus, every step.
-    assert len(trained) >= 1000 and (trained > 0).mean() > 0.95 and trained.max() <= 1.05
+    # The env rewards only a success (at most 1, once an episode); the bonus, every step; the penalty, a wrong end.
+    assert len(trained) >= 1000 and (trained > 0).mean() > 0.85 and trained.max() <= 1.05
+    assert trained.min() < 0  # a wrong end: the bonus (at most 0.05) less the penalty
     failed = [e for e in episodes if not e.success]  # with the bonus in their returns, these would be > 0
     assert failed and all(e.ret == 0 for e in failed) and all(0 < e.ret <= 1 for e in episodes if e.success)
-    assert load_torch(run_dir / run_folder.CHECKPOINT)["env"]["count_bonus"] == "0.05"
-    assert json.loads((run_dir / run_folder.CONFIG).read_text())["worker"]["env"]["count_bonus"] == 0.05
+    env = load_torch(run_dir / run_folder.CHECKPOINT)["env"]
+    assert env["count_bonus"] == "0.05" and env["wrong_end_penalty"] == "0.2"
+    worker_env = json.loads((run_dir / run_folder.CONFIG).read_text())["worker"]["env"]
+    assert worker_env["count_bonus"] == 0.05 and worker_env["wrong_end_penalty"] == 0.2

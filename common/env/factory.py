@@ -37,6 +37,10 @@ class EnvConfig:
     count_bonus: float = 0.0
     """Exploration bonus of the learner's rewards: each step adds count_bonus / sqrt(n), n the agent's
     visits to its cell in the episode (`common.env.bonus`; 0: none). Returns and successes stay the env's."""
+    wrong_end_penalty: float = 0.0
+    """Penalty of the learner's reward where an episode ends on a wrong object or appliance (another
+    environment's failure): that step adds -wrong_end_penalty (`common.env.bonus`; 0: none). Returns and
+    successes stay the env's."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not self.id:
@@ -44,9 +48,10 @@ class EnvConfig:
         if not isinstance(self.kwargs, dict) or not all(isinstance(k, str) and _plain(v) for k, v in self.kwargs.items()):
             raise ValueError(f"env.kwargs must be a table of names to numbers, strings, booleans or lists of them, "
                              f"got {self.kwargs!r}")
-        if isinstance(self.count_bonus, bool) or not isinstance(self.count_bonus, (int, float)) or not (
-                math.isfinite(self.count_bonus) and self.count_bonus >= 0):
-            raise ValueError(f"env.count_bonus must be a finite number >= 0, got {self.count_bonus!r}")
+        for name in ("count_bonus", "wrong_end_penalty"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"env.{name} must be a finite number >= 0, got {v!r}")
         try:
             grid = grid_or_default(self.grid_file)
         except GridError as exc:
@@ -67,7 +72,7 @@ def _plain(v: Any) -> bool:
 def make_env(cfg: EnvConfig, subtask: str, **extra: Any):
     """The environment of `subtask` (a subtask id of `cfg.grid`); `extra` goes to gymnasium.make
     (e.g. render_mode). Every finished episode's info has `success` and `outcome`, and with
-    `count_bonus` every step's has `bonus`."""
+    `count_bonus` every step's has `bonus` (with `wrong_end_penalty`, a wrong end's step)."""
     grid = cfg.grid
     grid.check(subtask)
     if subtask in grid.envs:
@@ -84,6 +89,10 @@ def make_env(cfg: EnvConfig, subtask: str, **extra: Any):
         from common.env.bonus import CountBonus
 
         env = CountBonus(env, cfg.count_bonus)
+    if cfg.wrong_end_penalty:
+        from common.env.bonus import WrongEndPenalty
+
+        env = WrongEndPenalty(env, cfg.wrong_end_penalty)
     return env
 
 
@@ -113,12 +122,14 @@ def record(cfg: EnvConfig) -> dict[str, str]:
     grid = json.dumps(asdict(cfg.grid), sort_keys=True, default=list)
     out = {"id": cfg.id, "grid": hashlib.sha256(grid.encode()).hexdigest()[:12],
            "kwargs": json.dumps(cfg.kwargs, sort_keys=True)}
-    if cfg.count_bonus:  # absent when 0, as in the records of runs from before the bonus
-        out["count_bonus"] = repr(float(cfg.count_bonus))
+    for name in ("count_bonus", "wrong_end_penalty"):  # absent when 0, as in the records of runs from before them
+        if getattr(cfg, name):
+            out[name] = repr(float(getattr(cfg, name)))
     return out
 
 
-_FIELDS = {"id": "env.id", "grid": "env.grid_file", "kwargs": "env.kwargs", "count_bonus": "env.count_bonus"}
+_FIELDS = {"id": "env.id", "grid": "env.grid_file", "kwargs": "env.kwargs", "count_bonus": "env.count_bonus",
+           "wrong_end_penalty": "env.wrong_end_penalty"}
 
 
 def check_same(ours: dict[str, str], theirs: dict[str, str] | None, whose: str) -> None:

@@ -17,7 +17,7 @@ class Rollout:
       directions  uint8   [T, B]           agent direction before each action (0..3)
       tokens      uint8   [T, B, L]        mission token ids, PAD-padded
       actions     uint8   [T, B]           action taken (0 .. model.n_actions - 1)
-      rewards     float32 [T, B]           reward received after the action ([env] count_bonus's bonus included)
+      rewards     float32 [T, B]           reward received after the action (with [env]'s shaping, common.env.bonus)
       dones       bool    [T, B]           the episode ended after this action (terminated or truncated)
       logp        float32 [T, B]           log pi_behaviour(action | obs), for V-trace and PPO's ratios
       last_images uint8   [B, 7, 7, 3]     observation after the last step, to bootstrap V
@@ -156,7 +156,7 @@ class EnvSlots:
         ended = []
         for i, env in enumerate(self.envs):
             obs, reward, terminated, truncated, info = env.step(int(actions[i]))
-            rewards[i] = reward + info.get("bonus", 0.0)  # [env] count_bonus's, for the learner alone
+            rewards[i] = reward + info.get("bonus", 0.0)  # [env]'s shaping, for the learner alone
             self.ret[i] += reward
             self.length[i] += 1
             if terminated or truncated:

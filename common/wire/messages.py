@@ -66,8 +66,9 @@ class Weights(Message):
                                           "it; a worker not listed (or listed beyond its own count: an earlier process) "
                                           "spends its credits from where it stood when that began", default=None)
     env: dict[str, str] | None = _wire(_optional(lambda x: _text_map(x)), "the run's environments: `id`, `grid` (a digest of "
-                                       "the subtask grid), `kwargs` (JSON), `count_bonus` (only when not 0); a worker or "
-                                       "evaluator with others refuses the weights; nil: not said", default=None)
+                                       "the subtask grid), `kwargs` (JSON), `count_bonus` and `wrong_end_penalty` (each only "
+                                       "when not 0); a worker or evaluator with others refuses the weights; nil: not "
+                                       "said", default=None)
 
     def validate(self) -> None:
         if self.memory_stride is not None and self.frames_per_env % self.memory_stride:
