@@ -235,3 +235,18 @@ def test_the_memory_skip_settings_are_the_memory_runs_with_the_skip_measured_as_
         return t | {"model": t["model"] | {"memory_skip": True}}
 
     assert tables == {"a2c-mem-skip": skipped(mem), "a2c-mem-skip-T20": skipped(t20)}
+
+
+def test_the_penalty_settings_are_earlier_students_with_the_penalty_measured_as_the_diagnosis():
+    bench, settings, _, rule = load_sweep("configs/sweeps/student-penalty.toml")
+    diagnosis_bench, diagnosis, _, diagnosis_rule = load_sweep("configs/sweeps/student-diagnosis.toml")
+    assert (bench, rule) == (diagnosis_bench, diagnosis_rule)
+    a2c = next(s for s in diagnosis if s.name == "a2c").tables
+    skip_t20 = next(s for s in load_sweep("configs/sweeps/student-skip.toml")[1] if s.name == "a2c-mem-skip-T20").tables
+
+    def penalised(t, p):
+        return t | {"env": {"wrong_end_penalty": p}}
+
+    assert {s.name: s.tables for s in settings} == {
+        "a2c-pen-small": penalised(a2c, 0.1), "a2c-pen-half": penalised(a2c, 0.5),
+        "a2c-mem-skip-T20-pen-small": penalised(skip_t20, 0.1)}
