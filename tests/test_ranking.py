@@ -250,3 +250,18 @@ def test_the_penalty_settings_are_earlier_students_with_the_penalty_measured_as_
     assert {s.name: s.tables for s in settings} == {
         "a2c-pen-small": penalised(a2c, 0.1), "a2c-pen-half": penalised(a2c, 0.5),
         "a2c-mem-skip-T20-pen-small": penalised(skip_t20, 0.1)}
+
+
+def test_the_entropy_settings_are_earlier_students_with_a_smaller_bonus_measured_as_the_diagnosis():
+    bench, settings, _, rule = load_sweep("configs/sweeps/student-entropy.toml")
+    diagnosis_bench, diagnosis, _, diagnosis_rule = load_sweep("configs/sweeps/student-diagnosis.toml")
+    assert (bench, rule) == (diagnosis_bench, diagnosis_rule)
+    a2c = next(s for s in diagnosis if s.name == "a2c").tables
+    skip_t20 = next(s for s in load_sweep("configs/sweeps/student-skip.toml")[1] if s.name == "a2c-mem-skip-T20").tables
+
+    def bonus(t, coef):
+        return t | {"a2c": t["a2c"] | {"entropy_coef": coef}}
+
+    assert {s.name: s.tables for s in settings} == {
+        "a2c-ent-tenth": bonus(a2c, 0.001), "a2c-ent-zero": bonus(a2c, 0.0),
+        "a2c-mem-skip-T20-ent-tenth": bonus(skip_t20, 0.001)}
