@@ -265,3 +265,14 @@ def test_the_entropy_settings_are_earlier_students_with_a_smaller_bonus_measured
     assert {s.name: s.tables for s in settings} == {
         "a2c-ent-tenth": bonus(a2c, 0.001), "a2c-ent-zero": bonus(a2c, 0.0),
         "a2c-mem-skip-T20-ent-tenth": bonus(skip_t20, 0.001)}
+
+
+def test_the_parts_of_the_target_task_train_earlier_students_alone_with_the_diagnosis_measurement():
+    bench, settings, _, _ = load_sweep("configs/sweeps/student-parts.toml")
+    diagnosis_bench, diagnosis, _, _ = load_sweep("configs/sweeps/student-diagnosis.toml")
+    a2c = next(s for s in diagnosis if s.name == "a2c").tables
+    skip_t20 = next(s for s in load_sweep("configs/sweeps/student-skip.toml")[1] if s.name == "a2c-mem-skip-T20").tables
+    assert {s.name: s.tables for s in settings} == {"a2c": a2c, "a2c-mem-skip-T20": skip_t20}
+    assert bench.tasks == ("M1S3:0.5,0.8,0.9", "M2S1:0.5,0.8,0.9") and bench.max_frames == 5_000_000
+    assert (bench.eval_every, bench.episodes, bench.stop_at) == (
+        diagnosis_bench.eval_every, diagnosis_bench.episodes, diagnosis_bench.stop_at)
