@@ -237,12 +237,18 @@ def test_the_memory_skip_settings_are_the_memory_runs_with_the_skip_measured_as_
     assert tables == {"a2c-mem-skip": skipped(mem), "a2c-mem-skip-T20": skipped(t20)}
 
 
-def test_the_penalty_settings_are_earlier_students_with_the_penalty_measured_as_the_diagnosis():
-    bench, settings, _, rule = load_sweep("configs/sweeps/student-penalty.toml")
+def _a2c_and_skip_t20():
+    """The diagnosis' sweep file (bench, rule) and the tables of its a2c and of student-skip's a2c-mem-skip-T20."""
     diagnosis_bench, diagnosis, _, diagnosis_rule = load_sweep("configs/sweeps/student-diagnosis.toml")
-    assert (bench, rule) == (diagnosis_bench, diagnosis_rule)
     a2c = next(s for s in diagnosis if s.name == "a2c").tables
     skip_t20 = next(s for s in load_sweep("configs/sweeps/student-skip.toml")[1] if s.name == "a2c-mem-skip-T20").tables
+    return diagnosis_bench, diagnosis_rule, a2c, skip_t20
+
+
+def test_the_penalty_settings_are_earlier_students_with_the_penalty_measured_as_the_diagnosis():
+    bench, settings, _, rule = load_sweep("configs/sweeps/student-penalty.toml")
+    diagnosis_bench, diagnosis_rule, a2c, skip_t20 = _a2c_and_skip_t20()
+    assert (bench, rule) == (diagnosis_bench, diagnosis_rule)
 
     def penalised(t, p):
         return t | {"env": {"wrong_end_penalty": p}}
@@ -254,10 +260,8 @@ def test_the_penalty_settings_are_earlier_students_with_the_penalty_measured_as_
 
 def test_the_entropy_settings_are_earlier_students_with_a_smaller_bonus_measured_as_the_diagnosis():
     bench, settings, _, rule = load_sweep("configs/sweeps/student-entropy.toml")
-    diagnosis_bench, diagnosis, _, diagnosis_rule = load_sweep("configs/sweeps/student-diagnosis.toml")
+    diagnosis_bench, diagnosis_rule, a2c, skip_t20 = _a2c_and_skip_t20()
     assert (bench, rule) == (diagnosis_bench, diagnosis_rule)
-    a2c = next(s for s in diagnosis if s.name == "a2c").tables
-    skip_t20 = next(s for s in load_sweep("configs/sweeps/student-skip.toml")[1] if s.name == "a2c-mem-skip-T20").tables
 
     def bonus(t, coef):
         return t | {"a2c": t["a2c"] | {"entropy_coef": coef}}
@@ -269,9 +273,7 @@ def test_the_entropy_settings_are_earlier_students_with_a_smaller_bonus_measured
 
 def test_the_parts_of_the_target_task_train_earlier_students_alone_with_the_diagnosis_measurement():
     bench, settings, _, _ = load_sweep("configs/sweeps/student-parts.toml")
-    diagnosis_bench, diagnosis, _, _ = load_sweep("configs/sweeps/student-diagnosis.toml")
-    a2c = next(s for s in diagnosis if s.name == "a2c").tables
-    skip_t20 = next(s for s in load_sweep("configs/sweeps/student-skip.toml")[1] if s.name == "a2c-mem-skip-T20").tables
+    diagnosis_bench, _, a2c, skip_t20 = _a2c_and_skip_t20()
     assert {s.name: s.tables for s in settings} == {"a2c": a2c, "a2c-mem-skip-T20": skip_t20}
     assert bench.tasks == ("M1S3:0.5,0.8,0.9", "M2S1:0.5,0.8,0.9") and bench.max_frames == 5_000_000
     assert (bench.eval_every, bench.episodes, bench.stop_at) == (

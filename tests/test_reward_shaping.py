@@ -41,18 +41,21 @@ def test_each_step_gets_the_bonus_of_its_cells_visits_and_the_reward_is_the_envs
     assert coef in bonuses and round(coef / math.sqrt(2), 6) in bonuses  # new cells and revisits both seen
 
 
+def _slots_run(subtask: str, cfg: EnvConfig, steps: int) -> tuple[np.ndarray, list]:
+    """The rewards [steps, 4] and the finished episodes of 4 env slots under the same random actions."""
+    slots = EnvSlots(4, subtask, seed=3, make_env=lambda s: make_env(cfg, s))
+    rng = np.random.default_rng(1)
+    rewards, ended = [], []
+    for _ in range(steps):
+        r, _, e = slots.step(rng.integers(5, size=4))
+        rewards.append(r)
+        ended += e
+    return np.array(rewards), ended
+
+
 def test_env_slots_train_on_the_bonus_and_report_the_envs_returns():
-    runs = {}
-    for coef in (0.0, 0.05):
-        slots = EnvSlots(4, "M1S1", seed=3, make_env=lambda s, c=coef: make_env(EnvConfig(count_bonus=c), s))
-        rng = np.random.default_rng(1)
-        rewards, ended = [], []
-        for _ in range(200):
-            r, _, e = slots.step(rng.integers(5, size=4))
-            rewards.append(r)
-            ended += e
-        runs[coef] = np.array(rewards), ended
-    (plain, plain_ends), (bonused, bonused_ends) = runs[0.0], runs[0.05]
+    plain, plain_ends = _slots_run("M1S1", EnvConfig(), 200)
+    bonused, bonused_ends = _slots_run("M1S1", EnvConfig(count_bonus=0.05), 200)
     assert plain_ends and [(e.ret, e.success, e.length) for e in plain_ends] == \
         [(e.ret, e.success, e.length) for e in bonused_ends]
     extra = bonused - plain
@@ -110,17 +113,8 @@ def test_another_environments_failure_is_a_wrong_end(tmp_path):
 
 
 def test_env_slots_train_on_the_penalty_and_report_the_envs_returns():
-    runs = {}
-    for penalty in (0.0, 0.3):
-        slots = EnvSlots(4, "M2S2", seed=3, make_env=lambda s, p=penalty: make_env(EnvConfig(wrong_end_penalty=p), s))
-        rng = np.random.default_rng(1)
-        rewards, ended = [], []
-        for _ in range(400):
-            r, done, e = slots.step(rng.integers(5, size=4))
-            rewards.append(r)
-            ended += e
-        runs[penalty] = np.array(rewards), ended
-    (plain, plain_ends), (shaped, shaped_ends) = runs[0.0], runs[0.3]
+    plain, plain_ends = _slots_run("M2S2", EnvConfig(), 400)
+    shaped, shaped_ends = _slots_run("M2S2", EnvConfig(wrong_end_penalty=0.3), 400)
     assert [(e.ret, e.success, e.length) for e in plain_ends] == [(e.ret, e.success, e.length) for e in shaped_ends]
     extra = shaped - plain
     wrong = sum(e.outcome in ("wrong_object", "wrong_appliance") for e in shaped_ends)
