@@ -1,4 +1,4 @@
-"""[env] count_bonus and wrong_end_penalty: shaping of the learner's rewards, never of returns or successes."""
+"""[env] count_bonus, wrong_end_penalty and room_bonus: shaping of the learner's rewards, never of returns or successes."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from gymnasium.envs.registration import register, registry
 
-from common.env.factory import EnvConfig, check_contract, check_same, make_env, record
+from common.env.factory import SHAPINGS, EnvConfig, check_contract, check_same, make_env, record
 from common.rl.model import ModelConfig
 from common.rl.rollout import EnvSlots
 from tests.test_env_factory import _Odd
@@ -62,16 +62,19 @@ def test_env_slots_train_on_the_bonus_and_report_the_envs_returns():
     assert extra.min() > 0 and extra.max() == pytest.approx(0.05)
 
 
-def test_the_record_names_the_bonus_and_other_processes_refuse_another():
-    assert "count_bonus" not in record(EnvConfig())  # as in runs from before the bonus: their records still match
-    ours = record(EnvConfig(count_bonus=0.01))
-    check_same(ours, record(EnvConfig(count_bonus=0.01)), "same")
-    for other in (EnvConfig(), EnvConfig(count_bonus=0.02)):
-        with pytest.raises(ValueError, match="^env.count_bonus: the learner's weights are for another environment"):
+@pytest.mark.parametrize("name", SHAPINGS)
+def test_the_record_names_each_shaping_and_other_processes_refuse_another(name):
+    # Absent when 0, as in runs from before it: their records still match.
+    assert name not in record(EnvConfig(**{n: 0.01 for n in SHAPINGS if n != name}))
+    ours = record(EnvConfig(**{name: 0.1}))
+    assert ours[name] == "0.1"
+    check_same(ours, record(EnvConfig(**{name: 0.1})), "same")
+    for other in (EnvConfig(), EnvConfig(**{name: 0.2})):
+        with pytest.raises(ValueError, match=f"^env.{name}: the learner's weights are for another environment"):
             check_same(ours, record(other), "the learner's weights")
-    for bad in (-0.1, float("nan"), True, "0.1"):
-        with pytest.raises(ValueError, match="env.count_bonus must be a finite number >= 0"):
-            EnvConfig(count_bonus=bad)
+    for bad in (-0.1, float("nan"), float("inf"), True, "0.1"):
+        with pytest.raises(ValueError, match=f"env.{name} must be a finite number >= 0"):
+            EnvConfig(**{name: bad})
 
 
 def _ends(env, steps, seed):
@@ -122,17 +125,73 @@ def test_env_slots_train_on_the_penalty_and_report_the_envs_returns():
     assert (extra < 0).sum() == wrong  # each wrong end is charged once, and nothing else
 
 
-def test_the_record_names_the_penalty_and_other_processes_refuse_another():
-    assert "wrong_end_penalty" not in record(EnvConfig(count_bonus=0.01))
-    ours = record(EnvConfig(wrong_end_penalty=0.1))
-    assert ours["wrong_end_penalty"] == "0.1"
-    check_same(ours, record(EnvConfig(wrong_end_penalty=0.1)), "same")
-    for other in (EnvConfig(), EnvConfig(wrong_end_penalty=0.2)):
-        with pytest.raises(ValueError, match="^env.wrong_end_penalty: the learner's weights are for another environment"):
-            check_same(ours, record(other), "the learner's weights")
-    for bad in (-0.1, float("inf"), False, "0.1"):
-        with pytest.raises(ValueError, match="env.wrong_end_penalty must be a finite number >= 0"):
-            EnvConfig(wrong_end_penalty=bad)
+def _room_truth(info: dict, pos) -> int | None:
+    """Which room of the reset info's list holds the cell (inside its walls), None for a door."""
+    i, j = pos
+    for k, r in enumerate(info["rooms"]):
+        (x, y), w, h = r["top_left"], r["width"], r["height"]
+        if x < i < x + w - 1 and y < j < y + h - 1:
+            return k
+    return None
+
+
+def test_the_first_entry_of_each_other_room_gets_the_bonus_and_nothing_else_does():
+    coef, kwargs = 0.3, {"max_steps": 400}
+    plain, shaped = make_env(EnvConfig(kwargs=kwargs), "M1S3"), make_env(EnvConfig(kwargs=kwargs, room_bonus=coef), "M1S3")
+    rng = np.random.default_rng(0)
+    entries = 0
+    for episode in range(30):
+        plain.reset(seed=episode)
+        _, info = shaped.reset(seed=episode)
+        entered = {_room_truth(info, shaped.unwrapped.agent_pos)}
+        bonuses = 0
+        while True:
+            action = int(rng.choice(4, p=[0.2, 0.2, 0.5, 0.1]))  # turns, forward, toggle: through doors, no pickups
+            a, b = plain.step(action), shaped.step(action)
+            assert a[1:4] == b[1:4] and "bonus" not in a[4]  # the env's rewards and ends
+            room = _room_truth(info, shaped.unwrapped.agent_pos)
+            new = room is not None and room not in entered
+            entered.add(room)
+            assert b[4].get("bonus") == (coef if new else None)
+            bonuses += new
+            if b[2] or b[3]:
+                break
+        assert bonuses <= len(info["rooms"]) - 1
+        entries += bonuses
+    assert entries >= 5  # doors are gone through, and paid
+
+
+def test_a_roomgrid_levels_rooms_are_its_grid_of_rooms():
+    import gymnasium
+
+    from common.env.bonus import RoomBonus
+    from common.env.factory import _silent
+    from minigrid.envs.babyai.core import roomgrid_level
+
+    roomgrid_level.print = _silent
+    env = RoomBonus(gymnasium.make("BabyAI-GoTo-v0", disable_env_checker=True), 0.2)  # 3 x 3 rooms of 8 cells
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    step = env.unwrapped.room_size - 1  # neighbouring rooms share a wall
+    entered, entries = {tuple(int(v) // step for v in env.unwrapped.agent_pos)}, 0
+    for _ in range(3000):
+        _, _, terminated, truncated, info = env.step(int(rng.choice([0, 1, 2, 5], p=[0.2, 0.2, 0.5, 0.1])))
+        room = tuple(int(v) // step for v in env.unwrapped.agent_pos)
+        assert info.get("bonus") == (0.2 if room not in entered else None)
+        entered.add(room)
+        entries += "bonus" in info
+        if terminated or truncated:
+            env.reset()
+            entered = {tuple(int(v) // step for v in env.unwrapped.agent_pos)}
+    assert entries >= 3
+
+
+def test_env_slots_train_on_the_room_bonus_and_report_the_envs_returns():
+    plain, plain_ends = _slots_run("M1S3", EnvConfig(), 1000)
+    shaped, shaped_ends = _slots_run("M1S3", EnvConfig(room_bonus=0.2), 1000)
+    assert [(e.ret, e.success, e.length) for e in plain_ends] == [(e.ret, e.success, e.length) for e in shaped_ends]
+    extra = shaped - plain
+    assert np.all(np.isclose(extra, 0.0) | np.isclose(extra, 0.2)) and (extra > 0).sum() >= 1
 
 
 _ODD_ID = "TsclTestNoAgentPos-v0"
@@ -147,13 +206,15 @@ def _odd_grid(tmp_path) -> Path:
     return grid
 
 
-def test_an_env_without_an_agent_position_cannot_take_the_bonus(tmp_path):
+def test_an_env_without_an_agent_position_or_rooms_cannot_take_the_bonuses(tmp_path):
     env_id, grid = _ODD_ID, _odd_grid(tmp_path)
     check_contract(EnvConfig(grid_file=str(grid)), ModelConfig(n_actions=7))
     with pytest.raises(ValueError, match=f"env: {env_id} has no agent_pos .* env.count_bonus needs one"):
         check_contract(EnvConfig(grid_file=str(grid), count_bonus=0.01), ModelConfig(n_actions=7))
-    check_contract(EnvConfig(grid_file=str(Path(__file__).parents[1] / "common/env/grids/babyai.toml"), count_bonus=0.01),
-                   ModelConfig(n_actions=7))
+    with pytest.raises(ValueError, match=f"env: {env_id} has no rooms .* env.room_bonus needs them"):
+        check_contract(EnvConfig(grid_file=str(grid), room_bonus=0.1), ModelConfig(n_actions=7))
+    babyai = str(Path(__file__).parents[1] / "common/env/grids/babyai.toml")
+    check_contract(EnvConfig(grid_file=babyai, count_bonus=0.01, room_bonus=0.1), ModelConfig(n_actions=7))
 
 
 @pytest.mark.integration
@@ -168,7 +229,7 @@ def test_tscl_up_trains_on_the_shaping_while_episodes_report_the_envs_returns(pr
     from tests.conftest import connect_to_up
 
     config = tmp_path / "bonus.toml"
-    config.write_text("[env]\ncount_bonus = 0.05\nwrong_end_penalty = 0.2\n")
+    config.write_text("[env]\ncount_bonus = 0.05\nwrong_end_penalty = 0.2\nroom_bonus = 0.1\n")  # one room: no entries
     run_dir = tmp_path / "run"
     up = procs.start("up", "--config", str(config), "--frames", "4000", "--subtask", "M1S1", "--workers", "1",
                      "--envs-per-worker", "8", "--no-progress", "--listen", endpoint, "--run-dir", str(run_dir), name="up")
@@ -196,6 +257,6 @@ def test_tscl_up_trains_on_the_shaping_while_episodes_report_the_envs_returns(pr
     failed = [e for e in episodes if not e.success]  # with the bonus in their returns, these would be > 0
     assert failed and all(e.ret == 0 for e in failed) and all(0 < e.ret <= 1 for e in episodes if e.success)
     env = load_torch(run_dir / run_folder.CHECKPOINT)["env"]
-    assert env["count_bonus"] == "0.05" and env["wrong_end_penalty"] == "0.2"
+    assert env["count_bonus"] == "0.05" and env["wrong_end_penalty"] == "0.2" and env["room_bonus"] == "0.1"
     worker_env = json.loads((run_dir / run_folder.CONFIG).read_text())["worker"]["env"]
-    assert worker_env["count_bonus"] == 0.05 and worker_env["wrong_end_penalty"] == 0.2
+    assert worker_env["count_bonus"] == 0.05 and worker_env["wrong_end_penalty"] == 0.2 and worker_env["room_bonus"] == 0.1

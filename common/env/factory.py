@@ -41,6 +41,10 @@ class EnvConfig:
     """Penalty of the learner's reward where an episode ends on a wrong object or appliance (another
     environment's failure): that step adds -wrong_end_penalty (`common.env.bonus`; 0: none). Returns and
     successes stay the env's."""
+    room_bonus: float = 0.0
+    """Exploration bonus of the learner's rewards for leaving the start room: the step on which the agent
+    first enters each other room of its episode adds room_bonus (`common.env.bonus`; 0: none). Returns and
+    successes stay the env's."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not self.id:
@@ -48,7 +52,7 @@ class EnvConfig:
         if not isinstance(self.kwargs, dict) or not all(isinstance(k, str) and _plain(v) for k, v in self.kwargs.items()):
             raise ValueError(f"env.kwargs must be a table of names to numbers, strings, booleans or lists of them, "
                              f"got {self.kwargs!r}")
-        for name in ("count_bonus", "wrong_end_penalty"):
+        for name in SHAPINGS:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"env.{name} must be a finite number >= 0, got {v!r}")
@@ -63,6 +67,11 @@ class EnvConfig:
         return self._grid
 
 
+SHAPINGS = ("count_bonus", "wrong_end_penalty", "room_bonus")
+"""The [env] fields that shape the learner's rewards (common.env.bonus); each is absent from a run's
+record when 0, as in the records of runs from before it."""
+
+
 def _plain(v: Any) -> bool:
     if isinstance(v, list):
         return all(_plain(x) for x in v)
@@ -72,7 +81,8 @@ def _plain(v: Any) -> bool:
 def make_env(cfg: EnvConfig, subtask: str, **extra: Any):
     """The environment of `subtask` (a subtask id of `cfg.grid`); `extra` goes to gymnasium.make
     (e.g. render_mode). Every finished episode's info has `success` and `outcome`, and with
-    `count_bonus` every step's has `bonus` (with `wrong_end_penalty`, a wrong end's step)."""
+    `count_bonus` every step's has `bonus` (with `wrong_end_penalty`, a wrong end's step; with
+    `room_bonus`, the step into a room first entered)."""
     grid = cfg.grid
     grid.check(subtask)
     if subtask in grid.envs:
@@ -93,6 +103,10 @@ def make_env(cfg: EnvConfig, subtask: str, **extra: Any):
         from common.env.bonus import WrongEndPenalty
 
         env = WrongEndPenalty(env, cfg.wrong_end_penalty)
+    if cfg.room_bonus:
+        from common.env.bonus import RoomBonus
+
+        env = RoomBonus(env, cfg.room_bonus)
     return env
 
 
@@ -122,14 +136,13 @@ def record(cfg: EnvConfig) -> dict[str, str]:
     grid = json.dumps(asdict(cfg.grid), sort_keys=True, default=list)
     out = {"id": cfg.id, "grid": hashlib.sha256(grid.encode()).hexdigest()[:12],
            "kwargs": json.dumps(cfg.kwargs, sort_keys=True)}
-    for name in ("count_bonus", "wrong_end_penalty"):  # absent when 0, as in the records of runs from before them
+    for name in SHAPINGS:
         if getattr(cfg, name):
             out[name] = repr(float(getattr(cfg, name)))
     return out
 
 
-_FIELDS = {"id": "env.id", "grid": "env.grid_file", "kwargs": "env.kwargs", "count_bonus": "env.count_bonus",
-           "wrong_end_penalty": "env.wrong_end_penalty"}
+_FIELDS = {"id": "env.id", "grid": "env.grid_file", "kwargs": "env.kwargs", **{n: f"env.{n}" for n in SHAPINGS}}
 
 
 def check_same(ours: dict[str, str], theirs: dict[str, str] | None, whose: str) -> None:
@@ -168,7 +181,7 @@ def check_contract(cfg: EnvConfig, model, subtasks: tuple[str, ...] | None = Non
             if cfg.count_bonus and not hasattr(env.unwrapped, "agent_pos"):
                 raise ValueError(f"env: {s} has no agent_pos (a minigrid environment's) to count visits by: "
                                  "env.count_bonus needs one (set it to 0)")
-            obs, _ = env.reset(seed=0)
+            obs, _ = env.reset(seed=0)  # with room_bonus, a ValueError if the env has no rooms
             _check_observation(s, obs, model, tokenizer)
         finally:
             env.close()

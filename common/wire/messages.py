@@ -66,7 +66,7 @@ class Weights(Message):
                                           "it; a worker not listed (or listed beyond its own count: an earlier process) "
                                           "spends its credits from where it stood when that began", default=None)
     env: dict[str, str] | None = _wire(_optional(lambda x: _text_map(x)), "the run's environments: `id`, `grid` (a digest of "
-                                       "the subtask grid), `kwargs` (JSON), `count_bonus` and `wrong_end_penalty` (each only "
+                                       "the subtask grid), `kwargs` (JSON), `count_bonus`, `wrong_end_penalty` and `room_bonus` (each only "
                                        "when not 0); a worker or evaluator with others refuses the weights; nil: not "
                                        "said", default=None)
 
