@@ -278,3 +278,19 @@ def test_the_parts_of_the_target_task_train_earlier_students_alone_with_the_diag
     assert bench.tasks == ("M1S3:0.5,0.8,0.9", "M2S1:0.5,0.8,0.9") and bench.max_frames == 5_000_000
     assert (bench.eval_every, bench.episodes, bench.stop_at) == (
         diagnosis_bench.eval_every, diagnosis_bench.episodes, diagnosis_bench.stop_at)
+
+
+def test_the_room_settings_are_earlier_students_with_the_bonus_measured_as_the_parts():
+    bench, settings, _, _ = load_sweep("configs/sweeps/student-rooms.toml")
+    parts_bench = load_sweep("configs/sweeps/student-parts.toml")[0]
+    _, _, a2c, skip_t20 = _a2c_and_skip_t20()
+
+    def bonus(t, coef):
+        return t | {"env": {"room_bonus": coef}}
+
+    assert {s.name: s.tables for s in settings} == {
+        "a2c-room-small": bonus(a2c, 0.1), "a2c-room": bonus(a2c, 0.3),
+        "a2c-mem-skip-T20-room-small": bonus(skip_t20, 0.1)}
+    assert bench.tasks == ("M1S3:0.5,0.8,0.9",)
+    assert (bench.max_frames, bench.eval_every, bench.episodes, bench.stop_at) == (
+        parts_bench.max_frames, parts_bench.eval_every, parts_bench.episodes, parts_bench.stop_at)
