@@ -294,3 +294,12 @@ def test_the_room_settings_are_earlier_students_with_the_bonus_measured_as_the_p
     assert bench.tasks == ("M1S3:0.5,0.8,0.9",)
     assert (bench.max_frames, bench.eval_every, bench.episodes, bench.stop_at) == (
         parts_bench.max_frames, parts_bench.eval_every, parts_bench.episodes, parts_bench.stop_at)
+
+
+def test_the_room_setting_on_the_target_is_student_rooms_best_measured_as_the_diagnosis():
+    bench, settings, _, rule = load_sweep("configs/sweeps/student-rooms-m3s3.toml")
+    diagnosis_bench, diagnosis_rule, _, _ = _a2c_and_skip_t20()
+    rooms = {s.name: s.tables for s in load_sweep("configs/sweeps/student-rooms.toml")[1]}
+    assert (bench, rule) == (diagnosis_bench, diagnosis_rule)
+    assert {s.name: s.tables for s in settings} == {
+        "a2c-mem-skip-T20-room-small": rooms["a2c-mem-skip-T20-room-small"]}
