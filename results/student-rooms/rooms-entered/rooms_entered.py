@@ -3,14 +3,16 @@ the data, not in student-rooms.toml's plan): for each run folder given, its fina
 200 held-out episodes of its subtask, sampled policy, the same seeds as the evaluator's.
 
 Prints per run: the mean of other rooms entered an episode, the share of episodes that enter none,
-and, where the target starts in another room, the share that enter the target's room and the
-success of those that do.
+where the target starts in another room the share that enter the target's room and the success of
+those that do; the share of steps facing a door and of each action over all steps.
 
     python results/student-rooms/rooms-entered/rooms_entered.py RUN_DIR... > rooms-entered.txt
 """
 import json
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from common.env.bonus import room_of
 from common.env.factory import EnvConfig
@@ -28,6 +30,8 @@ def main(run_dir: Path) -> None:
     subtask = cfg["up"]["subtask"]
     model, version, frames = load(run_dir / "checkpoint.pt", model_cfg, env_cfg, (subtask,))
     per = {}  # episode -> dict
+    actions = np.zeros(model_cfg.n_actions, int)
+    facing = [0]
 
     def watch(episode, env, action, info, end):
         u = env.unwrapped
@@ -35,8 +39,11 @@ def main(run_dir: Path) -> None:
         here = where(*map(int, u.agent_pos))
         if action is None:
             target = tuple(info["target"]["pos"]) if isinstance(info.get("target"), dict) and "pos" in info["target"] else None
-            per[episode] = {"start": here, "seen": {here}, "target_room": where(*target) if target else None}
+            per[episode] = {"start": here, "seen": {here}, "target_room": where(*target) if target else None,
+                            "doors": {tuple(d["pos"]) for d in info["doors"]}}
             return
+        actions[action] += 1
+        facing[0] += tuple(map(int, u.front_pos)) in per[episode]["doors"]  # the cell in front, after the step
         if here is not None:
             per[episode]["seen"].add(here)
         if end is not None:
@@ -48,7 +55,9 @@ def main(run_dir: Path) -> None:
     reached = [e for e in away if e["target_room"] in e["seen"]]
     print(f"{run_dir.name} at {frames:,} frames: other rooms entered {sum(others) / len(others):.2f} an episode, "
           f"none in {sum(o == 0 for o in others)} of {len(others)}; target in another room: {len(away)}, "
-          f"its room entered in {len(reached)}, of which {sum(e['success'] for e in reached)} succeed")
+          f"its room entered in {len(reached)}, of which {sum(e['success'] for e in reached)} succeed; "
+          f"facing a door in {100 * facing[0] / actions.sum():.1f}% of steps; actions (left, right, forward, "
+          f"toggle, pickup): {', '.join(f'{100 * a / actions.sum():.0f}%' for a in actions)}")
 
 
 if __name__ == "__main__":
