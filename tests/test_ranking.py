@@ -303,3 +303,11 @@ def test_the_room_setting_on_the_target_is_student_rooms_best_measured_as_the_di
     assert (bench, rule) == (diagnosis_bench, diagnosis_rule)
     assert {s.name: s.tables for s in settings} == {
         "a2c-mem-skip-T20-room-small": rooms["a2c-mem-skip-T20-room-small"]}
+
+
+def test_stage_two_trains_the_room_student_on_two_seeds_to_50m_frames():
+    bench, settings, _, _ = load_sweep("configs/sweeps/student-50m.toml")
+    rooms_bench, rooms, _, _ = load_sweep("configs/sweeps/student-rooms-m3s3.toml")
+    assert {s.name: s.tables for s in settings} == {s.name: s.tables for s in rooms}
+    assert (bench.tasks, bench.seeds, bench.max_frames, bench.eval_every) == (rooms_bench.tasks, 2, 50_000_000, 500_000)
+    assert (bench.episodes, bench.stop_at) == (rooms_bench.episodes, rooms_bench.stop_at)
