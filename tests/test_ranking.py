@@ -311,3 +311,11 @@ def test_stage_two_trains_the_room_student_on_two_seeds_to_50m_frames():
     assert {s.name: s.tables for s in settings} == {s.name: s.tables for s in rooms}
     assert (bench.tasks, bench.seeds, bench.max_frames, bench.eval_every) == (rooms_bench.tasks, 2, 50_000_000, 500_000)
     assert (bench.episodes, bench.stop_at) == (rooms_bench.episodes, rooms_bench.stop_at)
+
+
+def test_the_larger_room_bonus_for_the_memory_student_is_measured_as_student_rooms():
+    bench, settings, _, rule = load_sweep("configs/sweeps/student-rooms2.toml")
+    rooms_bench, rooms, _, rooms_rule = load_sweep("configs/sweeps/student-rooms.toml")
+    _, _, _, skip_t20 = _a2c_and_skip_t20()
+    assert (bench, rule) == (rooms_bench, rooms_rule)
+    assert {s.name: s.tables for s in settings} == {"a2c-mem-skip-T20-room": skip_t20 | {"env": {"room_bonus": 0.3}}}
