@@ -245,17 +245,18 @@ def _a2c_and_skip_t20():
     return diagnosis_bench, diagnosis_rule, a2c, skip_t20
 
 
+def _with_env(tables: dict, **env) -> dict:
+    """A setting's tables with an [env] table of `env` (a shaping of the rewards)."""
+    return tables | {"env": env}
+
+
 def test_the_penalty_settings_are_earlier_students_with_the_penalty_measured_as_the_diagnosis():
     bench, settings, _, rule = load_sweep("configs/sweeps/student-penalty.toml")
     diagnosis_bench, diagnosis_rule, a2c, skip_t20 = _a2c_and_skip_t20()
     assert (bench, rule) == (diagnosis_bench, diagnosis_rule)
-
-    def penalised(t, p):
-        return t | {"env": {"wrong_end_penalty": p}}
-
     assert {s.name: s.tables for s in settings} == {
-        "a2c-pen-small": penalised(a2c, 0.1), "a2c-pen-half": penalised(a2c, 0.5),
-        "a2c-mem-skip-T20-pen-small": penalised(skip_t20, 0.1)}
+        "a2c-pen-small": _with_env(a2c, wrong_end_penalty=0.1), "a2c-pen-half": _with_env(a2c, wrong_end_penalty=0.5),
+        "a2c-mem-skip-T20-pen-small": _with_env(skip_t20, wrong_end_penalty=0.1)}
 
 
 def test_the_entropy_settings_are_earlier_students_with_a_smaller_bonus_measured_as_the_diagnosis():
@@ -284,13 +285,9 @@ def test_the_room_settings_are_earlier_students_with_the_bonus_measured_as_the_p
     bench, settings, _, _ = load_sweep("configs/sweeps/student-rooms.toml")
     parts_bench = load_sweep("configs/sweeps/student-parts.toml")[0]
     _, _, a2c, skip_t20 = _a2c_and_skip_t20()
-
-    def bonus(t, coef):
-        return t | {"env": {"room_bonus": coef}}
-
     assert {s.name: s.tables for s in settings} == {
-        "a2c-room-small": bonus(a2c, 0.1), "a2c-room": bonus(a2c, 0.3),
-        "a2c-mem-skip-T20-room-small": bonus(skip_t20, 0.1)}
+        "a2c-room-small": _with_env(a2c, room_bonus=0.1), "a2c-room": _with_env(a2c, room_bonus=0.3),
+        "a2c-mem-skip-T20-room-small": _with_env(skip_t20, room_bonus=0.1)}
     assert bench.tasks == ("M1S3:0.5,0.8,0.9",)
     assert (bench.max_frames, bench.eval_every, bench.episodes, bench.stop_at) == (
         parts_bench.max_frames, parts_bench.eval_every, parts_bench.episodes, parts_bench.stop_at)
@@ -318,4 +315,4 @@ def test_the_larger_room_bonus_for_the_memory_student_is_measured_as_student_roo
     rooms_bench, rooms, _, rooms_rule = load_sweep("configs/sweeps/student-rooms.toml")
     _, _, _, skip_t20 = _a2c_and_skip_t20()
     assert (bench, rule) == (rooms_bench, rooms_rule)
-    assert {s.name: s.tables for s in settings} == {"a2c-mem-skip-T20-room": skip_t20 | {"env": {"room_bonus": 0.3}}}
+    assert {s.name: s.tables for s in settings} == {"a2c-mem-skip-T20-room": _with_env(skip_t20, room_bonus=0.3)}
