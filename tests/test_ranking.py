@@ -316,3 +316,18 @@ def test_the_larger_room_bonus_for_the_memory_student_is_measured_as_student_roo
     _, _, _, skip_t20 = _a2c_and_skip_t20()
     assert (bench, rule) == (rooms_bench, rooms_rule)
     assert {s.name: s.tables for s in settings} == {"a2c-mem-skip-T20-room": _with_env(skip_t20, room_bonus=0.3)}
+
+
+def test_the_curricula_for_the_room_student_are_stage_twos_setting_with_a_teacher_measured_as_stage_two():
+    bench, settings, _, rule = load_sweep("configs/sweeps/student-curricula.toml")
+    stage2_bench, stage2, _, stage2_rule = load_sweep("configs/sweeps/student-50m.toml")
+    room = stage2[0].tables
+    manual = {"name": "manual", "pacing": 2_000_000, "advance_at": 0.9, "advance_window": 200}
+    assert {s.name: s.tables for s in settings} == {
+        "room-trajC": room | {"curriculum": manual | {"trajectory": "C"}},
+        "room-trajB": room | {"curriculum": manual | {"trajectory": "B"}},
+        "room-sampling": room | {"curriculum": {"name": "sampling", "teacher_frames": 8_000_000}}}
+    assert rule == stage2_rule
+    assert (bench.tasks, bench.seeds, bench.max_frames) == (stage2_bench.tasks, 1, 20_000_000)
+    assert (bench.eval_every, bench.episodes, bench.stop_at) == (
+        stage2_bench.eval_every, stage2_bench.episodes, stage2_bench.stop_at)
