@@ -499,3 +499,16 @@ def test_a_finished_runs_logs_are_gzipped_once_and_read_back_whole(tmp_path):
     assert not (tmp_path / run_folder.UP_LOG).exists() and not (tmp_path / run_folder.FINAL_EVAL_LOG).exists()
     assert gzip.decompress((tmp_path / "up.log.gz").read_bytes()) == b"run x: 5,000 frames\n"
     assert gzip.decompress((tmp_path / "final_eval.log.gz").read_bytes()) == b"evaluated\n"
+
+
+def test_a_log_still_appended_to_keeps_a_gzipped_copy_that_a_clone_restores(tmp_path):
+    log = tmp_path / run_folder.TEACHER_DECISIONS
+    log.write_text('{"subtask": "M1S1"}\n')
+    run_state.compress_logs(tmp_path, (run_folder.TEACHER_DECISIONS,), keep=True)
+    assert log.exists() and not run_state.restore_log(tmp_path, run_folder.TEACHER_DECISIONS)  # the log wins
+    log.unlink()
+    assert run_state.restore_log(tmp_path, run_folder.TEACHER_DECISIONS)
+    assert log.read_text() == '{"subtask": "M1S1"}\n'
+    (tmp_path / f"{run_folder.TEACHER_DECISIONS}.gz").unlink()
+    log.unlink()
+    assert not run_state.restore_log(tmp_path, run_folder.TEACHER_DECISIONS) and not log.exists()

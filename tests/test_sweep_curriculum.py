@@ -1,8 +1,10 @@
 """A setting of a resumable sweep that names a curriculum: the teacher drives the subtasks while
-the evaluator measures the sweep's task throughout, across a cut and a resume; real processes."""
+the evaluator measures the sweep's task throughout, across a cut and a resume from what a clone
+has (the decisions' gzipped copy); real processes."""
 
 from __future__ import annotations
 
+import gzip
 import json
 import time
 
@@ -34,11 +36,17 @@ def test_a_settings_curriculum_trains_its_trajectory_across_a_cut_while_the_task
     assert runner.run(path, out, within=1.0, clock=clock, log=lambda _: None) == 1
     [cut] = resumable.read_state(run_dir)["attempts"]
     assert cut["ended"] == "time box" and cut["frames"][1] < 8000
+    # A clone has the gzipped copy of the decisions, not the log (.gitignore); the teacher resumes from it.
+    log_path, copy = run_dir / run_folder.TEACHER_DECISIONS, run_dir / f"{run_folder.TEACHER_DECISIONS}.gz"
+    assert gzip.decompress(copy.read_bytes()) == log_path.read_bytes()
+    log_path.unlink()
     lines = []
     assert runner.run(path, out, within=1.0, log=lines.append) == 0, lines
+    assert any("decisions restored" in line for line in lines), lines
     [record] = done_runs(out)
     assert record["ended"] == "max_frames" and [a["ended"] for a in record["attempts"]] == ["time box", "max_frames"]
-    decisions = [json.loads(line) for line in (run_dir / run_folder.TEACHER_DECISIONS).read_text().splitlines()]
+    assert not log_path.exists()  # the finished run keeps only the copy
+    decisions = [json.loads(line) for line in gzip.decompress(copy.read_bytes()).decode().splitlines()]
     # Every decision is trajectory A's subtask at its frames, before and after the resume: the
     # teacher went on from the learner's frames, not from the trajectory's start.
     assert decisions and all(d["subtask"] == TRAJECTORY_A[min(d["frames"] // 1000, 4)] for d in decisions), decisions

@@ -114,8 +114,9 @@ LOGS = (run_folder.UP_LOG, run_folder.FINAL_EVAL_LOG)
 """A run's logs, gzipped once it is finished and finally evaluated (a clone stays small)."""
 
 
-def compress_logs(run_dir: Path, names: tuple[str, ...] = LOGS) -> None:
-    """Replace each file of `names` (paths in `run_dir`) by `<name>.gz` (whole or not at all)."""
+def compress_logs(run_dir: Path, names: tuple[str, ...] = LOGS, keep: bool = False) -> None:
+    """Replace each file of `names` (paths in `run_dir`) by `<name>.gz` (whole or not at all); with
+    `keep`, write the copy beside the file instead (a log the run still appends to)."""
     import gzip
 
     from common.runtime.checkpoint import write_atomic
@@ -124,7 +125,22 @@ def compress_logs(run_dir: Path, names: tuple[str, ...] = LOGS) -> None:
         path = run_dir / name
         if path.exists():
             write_atomic(run_dir / f"{name}.gz", gzip.compress(path.read_bytes(), mtime=0))
-            path.unlink()
+            if not keep:
+                path.unlink()
+
+
+def restore_log(run_dir: Path, name: str) -> bool:
+    """Write `name` back from `<name>.gz` where only the copy is there (a clone: the log itself is
+    not committed); True if it did."""
+    import gzip
+
+    from common.runtime.checkpoint import write_atomic
+
+    path, copy = run_dir / name, run_dir / f"{name}.gz"
+    if path.exists() or not copy.exists():
+        return False
+    write_atomic(path, gzip.decompress(copy.read_bytes()))
+    return True
 
 
 def start_tscl(args: list[str], log_path: Path) -> subprocess.Popen:

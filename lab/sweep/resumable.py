@@ -20,9 +20,11 @@ attempts; the seconds at an evaluation point are the seconds of the attempts bef
 that trained its weights plus, in that one, the time from its start to the learner row of those
 weights (learner_metrics.csv), so the evaluator's lag never counts. Its folder then keeps what
 recomputes every figure (eval.jsonl, eval.csv, config.json, summary.json, sweep_run.json, and
-gzipped learner_metrics.csv, up.log and logs/) and its last checkpoint. A part-trained run's
-folder is committed with its checkpoint, learner_metrics.csv and eval_pending/ (.gitignore): the
-same command resumes it on a fresh clone, on another machine.
+gzipped learner_metrics.csv, up.log, logs/ and, with a teacher, teacher_decisions.jsonl) and its last
+checkpoint. A part-trained run's folder is committed with its checkpoint, learner_metrics.csv,
+eval_pending/ and a gzipped copy of the teacher's decisions, which the next attempt writes back
+where the log itself is missing (.gitignore): the same command resumes it on a fresh clone, on
+another machine.
 """
 
 from __future__ import annotations
@@ -148,6 +150,8 @@ def attempt(run_dir: Path, tables: dict, state: dict, bench: SweepConfig, task: 
     if not resume and run_dir.exists() and run_state.clear_attempt(run_dir):
         log(f"{run_dir.name} starts afresh: removed what an attempt without a checkpoint left")
         state["attempts"] = []  # their training is gone with them
+    if resume and run_state.restore_log(run_dir, run_folder.TEACHER_DECISIONS):
+        log(f"{run_dir.name}: the teacher's decisions restored from their committed copy")
     run_dir.mkdir(parents=True, exist_ok=True)
     write_atomic(run_dir / run_folder.RUN_CONFIG, dump_toml(tables).encode())
     load, speed = os.getloadavg()[0], probe()  # whether the run had the machine, and how fast it was
@@ -188,6 +192,8 @@ def attempt(run_dir: Path, tables: dict, state: dict, bench: SweepConfig, task: 
             proc.send_signal(signal.SIGTERM)
             rusage = _reap(proc, STOP_WAIT_S)
         ended = finished(run_dir, bench, task) or ended or f"tscl up exited with {proc.returncode} before the end"
+        # The teacher's journal resumes only with its whole log: a gzipped copy is what a clone has of it.
+        run_state.compress_logs(run_dir, (run_folder.TEACHER_DECISIONS,), keep=True)
         now.update(seconds=time.time() - now["start"], ended=ended,
                    cpu_s=None if rusage is None else rusage.ru_utime + rusage.ru_stime)
         now["frames"][1] = run_state.frames_so_far(run_dir)
@@ -281,9 +287,11 @@ def run_record(run_dir: Path, state: dict, bench: SweepConfig, task: str, seed: 
 
 
 def keep_for_review(run_dir: Path) -> None:
-    """Gzip the finished run's learner rows and logs: the folder is committed, its figures recomputable."""
+    """Gzip the finished run's learner rows, the teacher's decisions and logs: the folder is committed, its
+    figures recomputable."""
     logs = [f"{run_folder.LOGS}/{p.name}" for p in sorted((run_dir / run_folder.LOGS).glob("*.log"))]
-    run_state.compress_logs(run_dir, (run_folder.UP_LOG, run_folder.csv(run_folder.LEARNER_METRICS), *logs))
+    run_state.compress_logs(run_dir, (run_folder.UP_LOG, run_folder.csv(run_folder.LEARNER_METRICS),
+                                      run_folder.TEACHER_DECISIONS, *logs))
 
 
 def run_todo(out: Path, todo: list, bench: SweepConfig, settings: list, changes: dict, rule, pace, log) -> int:
