@@ -52,6 +52,8 @@ def test_a_settings_curriculum_trains_its_trajectory_across_a_cut_while_the_task
     assert decisions and all(d["subtask"] == TRAJECTORY_A[min(d["frames"] // 1000, 4)] for d in decisions), decisions
     resumed = [d for d in decisions if d["frames"] >= cut["frames"][1]]
     assert resumed and {d["subtask"] for d in decisions} >= {"M1S1", "M3S3"}
+    report = (out / "teachers.md").read_text()  # the sweep's report of what the run trained on
+    assert all(f"| {RUN} | {s} |" in report for s in TRAJECTORY_A), report
     # The evaluator measured the sweep's task, not the subtask being trained, at every point.
     points = [r["frames"] for r in record["curve"]]
     assert points[0] == 0 and points[-1] >= 8000 and points == sorted(set(points))

@@ -4,7 +4,8 @@ Each finished run is one line of `<out>/runs.jsonl`. After every run `table.md` 
 (frames and seconds to each threshold), `curves.md` and `curves.png` (success at each evaluation,
 per setting) and, where the file has a `[rank]` table, `ranking.md` are rewritten from the runs
 that the file's settings and options make now (older records stay in runs.jsonl); a resumable
-sweep's `outcomes.md` says how each run's episodes ended at its latest evaluation.
+sweep's `outcomes.md` says how each run's episodes ended at its latest evaluation, and its
+`teachers.md` what each curriculum run trained on (lab.sweep.teachers).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import json
 from pathlib import Path
 
 from lab.bench.time_to_skill import parse_task, summarise
-from lab.sweep import figures, outcomes, ranking
+from lab.sweep import figures, outcomes, ranking, teachers
 from lab.sweep.config import Setting, SweepConfig, measure_sha
 
 RUNS_NAME = "runs.jsonl"
@@ -125,6 +126,7 @@ def write_results(out: Path, bench: SweepConfig, settings: list[Setting], rule: 
     if bench.resumable:  # its runs keep their folders, and so their evaluations' outcomes
         folders = [(run_id(s.name, t, seed), parse_task(t)[0]) for seed in range(bench.seeds) for t in bench.tasks for s in settings]
         outcomes.write(out, [(name, subtask, eval_rows(out / RUNS_DIR / name)) for name, subtask in folders])
+        teachers.write(out, [out / RUNS_DIR / name for name, _ in folders])
     for name, png in (("sweep.png", figures.thresholds_figure(rows, order, bench.max_frames)),
                       ("curves.png", figures.curves_figure(runs_curves, bench.max_frames))):
         if png is not None:
