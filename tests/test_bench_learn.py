@@ -194,6 +194,8 @@ def test_every_sweep_file_holds_valid_settings(path):
     ("[settings.a.a2cc]\nlr = 1e-3\n", "settings.a: 'a2cc' is not a known table; the tables are up, learner,"),
     ("[base.a2c]\nlrr = 1e-3\n[settings.a]\n", "settings.a: learner.a2c.lrr is not a known setting"),
     ("[settings.a.up]\nworkers = 0\n", "settings.a: up.workers must be in [1, 256], got 0"),
+    ("[settings.a]\nextends = 'b'\n[settings.b.a2c]\nlr = 1e-3\n", "settings.a.extends must name a setting above it (none yet); got 'b'"),
+    ("[settings.b.a2c]\nlr = 1e-3\n[settings.a]\nextends = 3\n", "settings.a.extends must name a setting above it (b); got 3"),
 ])
 def test_a_bad_sweep_file_is_one_error_naming_what_is_wrong(tmp_path, text, message):
     path = tmp_path / "s.toml"
@@ -201,6 +203,28 @@ def test_a_bad_sweep_file_is_one_error_naming_what_is_wrong(tmp_path, text, mess
     with pytest.raises(ValueError) as caught:
         load_sweep(path)
     assert message in str(caught.value)
+
+
+def test_a_setting_that_extends_another_is_that_one_with_its_own_changes_merged_over(tmp_path):
+    written_out = ("[base.a2c]\nlr = 1e-3\n[settings.mem.model]\nuse_memory = true\nmemory_size = 128\n"
+                   "[settings.mem.env]\nroom_bonus = 0.1\n"
+                   "[settings.mem-wide.model]\nuse_memory = true\nmemory_size = 256\n[settings.mem-wide.env]\nroom_bonus = 0.1\n"
+                   "[settings.mem-wide.a2c]\nentropy_coef = 0.001\n")
+    extended = ("[base.a2c]\nlr = 1e-3\n[settings.mem.model]\nuse_memory = true\nmemory_size = 128\n"
+                "[settings.mem.env]\nroom_bonus = 0.1\n"
+                "[settings.mem-wide]\nextends = 'mem'\n[settings.mem-wide.model]\nmemory_size = 256\n"
+                "[settings.mem-wide.a2c]\nentropy_coef = 0.001\n")
+    loaded = []
+    for i, text in enumerate((written_out, extended)):
+        path = tmp_path / f"s{i}.toml"
+        path.write_text(text)
+        _, settings, changes, _ = load_sweep(path)
+        loaded.append(({s.name: (s.sha, s.tables) for s in settings}, changes))
+    assert loaded[0] == loaded[1]  # the same settings, known by the same hashes, with the same changes shown
+    [(settings, changes)] = loaded[:1]
+    assert settings["mem-wide"][1] == {"a2c": {"lr": 1e-3, "entropy_coef": 0.001},
+                                       "model": {"use_memory": True, "memory_size": 256}, "env": {"room_bonus": 0.1}}
+    assert changes["mem"] == {"model": {"use_memory": True, "memory_size": 128}, "env": {"room_bonus": 0.1}}  # left alone
 
 
 PROBE = {"update_ms": 12.5, "env_step_us": 20.0}

@@ -13,6 +13,11 @@ The sweep file is TOML:
     [settings.adam.a2c]           # one setting: tables merged over the base
     optimizer = "adam"
 
+    [settings.adam-fast]          # a setting that extends one above it: its changes, then these
+    extends = "adam"
+    [settings.adam-fast.a2c]
+    lr = 2e-3
+
     [rank]                        # optional: how the settings are ranked (lab.sweep.ranking)
 
 A setting is known by a hash of its tables, and a run's measurement by a hash of its task and
@@ -122,12 +127,22 @@ def load_sweep(path: str | Path) -> tuple[SweepConfig, list[Setting], dict, rank
         table(base, t, f"base.{t}", "[base.a2c] lr = 1e-3")
     settings, changes = [], {}
     for name in table(data, "settings", "settings", "[settings.adam.a2c] optimizer = 'adam'"):
-        tables = table(data["settings"], name, f"settings.{name}", f"[settings.{name}.a2c] lr = 2e-3")
+        tables = dict(table(data["settings"], name, f"settings.{name}", f"[settings.{name}.a2c] lr = 2e-3"))
+        own = {t: table(tables, t, f"settings.{name}.{t}", f"[settings.{name}.a2c] lr = 2e-3")
+               for t in tables if t != "extends"}
+        parent = tables.get("extends")
+        if parent is not None and (not isinstance(parent, str) or parent not in changes):
+            raise ValueError(f"sweep file {path}: settings.{name}.extends must name a setting above it "
+                             f"({', '.join(changes) or 'none yet'}); got {parent!r}")
+        # A setting that extends another is that one's changes with its own merged over them, table by table.
+        mine = {t: dict(v) for t, v in changes[parent].items()} if parent is not None else {}
+        for t, values in own.items():
+            mine.setdefault(t, {}).update(values)
         merged = {t: dict(base[t]) for t in base}
-        for t in tables:
-            merged.setdefault(t, {}).update(table(tables, t, f"settings.{name}.{t}", f"[settings.{name}.a2c] lr = 2e-3"))
+        for t, values in mine.items():
+            merged.setdefault(t, {}).update(values)
         settings.append(Setting(name, merged))
-        changes[name] = tables
+        changes[name] = mine
     if not settings:
         raise ValueError(f"sweep file {path} has no [settings.NAME] table")
     for s in settings:
