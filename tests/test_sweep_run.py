@@ -260,3 +260,58 @@ def test_a_fresh_clone_knows_a_runs_frames_from_its_committed_learner_rows(tmp_p
     assert run_state.frames_so_far(tmp_path) == 7680
     (tmp_path / "learner_metrics.jsonl").write_text('{"frames": 10240}\n')  # the live log, where there is one
     assert run_state.frames_so_far(tmp_path) == 10240
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(420)
+def test_a_sweep_on_a_larger_budget_continues_another_sweeps_finished_run(tmp_path):
+    short = tmp_path / "short"
+    assert runner.run(sweep_file(tmp_path, 4000), short, log=lambda _: None) == 0
+    source = short / "runs" / RUN
+    before = {p.name: p.read_bytes() for p in source.iterdir() if p.is_file()}
+    path, out = tmp_path / "long.toml", tmp_path / "long"
+    path.write_text(TINY.format(frames=8000, extra=f"continue_from = '{short}'\n"))
+    lines = []
+    assert runner.run(path, out, log=lines.append) == 0, lines
+    assert any(f"continues {source} from its 4,000 frames" in line for line in lines), lines
+    [record] = done_runs(out)
+    assert record["ended"] == "max_frames" and record["frames"] >= 8000 and record["curve"][-1]["frames"] >= 8000
+    # The short run's attempt is the long run's first: its frames and seconds count, and it goes on from them.
+    assert [a["ended"] for a in record["attempts"]] == ["max_frames", "max_frames"]
+    assert_continuous(out, record)
+    assert resumable.read_state(out / "runs" / RUN)["continued_from"] == {
+        "dir": str(source), "measure": resumable.read_state(source)["measure"], "frames": 4000}
+    assert {p.name: p.read_bytes() for p in source.iterdir() if p.is_file()} == before  # the source is left as it was
+
+
+def test_only_the_same_run_on_a_smaller_budget_finished_there_is_continued(tmp_path):
+    short = tmp_path / "short"
+    source = short / "runs" / RUN
+    source.mkdir(parents=True)
+    (source / run_folder.RUN_CONFIG).write_text("[up]\nframes = 4000\n")
+    path = tmp_path / "long.toml"
+    path.write_text(TINY.format(frames=8000, extra=f"continue_from = '{short}'\n"))
+    bench, [setting], _, _ = load_sweep(path)
+    task = bench.tasks[0]
+    what = {"setting": "tiny", "sha": setting.sha, "measure": measure_sha(bench, task), "task": task, "seed": 0}
+    short_measure = measure_sha(load_sweep(sweep_file(tmp_path, 4000))[0], task)
+    lines = []
+    for state, said in (({**what, "sha": "another", "measure": short_measure}, "another setting or measure"),
+                        ({**what, "measure": "another"}, "another setting or measure"),
+                        ({**what, "measure": short_measure}, "did not end at its budget (4,000 frames)")):
+        resumable.write_state(source, {**state, "attempts": []})
+        assert not resumable.continue_run(tmp_path / "long" / "runs" / RUN, what, bench, lines.append)
+        assert said in lines[-1] and "starts afresh" in lines[-1]
+    assert not (tmp_path / "long").exists()
+
+
+@pytest.mark.parametrize("extra, message", [
+    ("continue_from = 'x'\n", "sweep.continue_from needs sweep.resumable = true"),
+    ("resumable = true\ncontinue_from = 'nowhere'\n", "sweep.continue_from must be a resumable sweep's --out folder (with runs/); 'nowhere' has none"),
+])
+def test_a_bad_continue_from_is_refused_naming_it(tmp_path, extra, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(f"[sweep]\n{extra}[settings.a]\n")
+    with pytest.raises(ValueError) as caught:
+        load_sweep(path)
+    assert message in str(caught.value)

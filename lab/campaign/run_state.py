@@ -129,6 +129,15 @@ def compress_logs(run_dir: Path, names: tuple[str, ...] = LOGS, keep: bool = Fal
                 path.unlink()
 
 
+def unpack_logs(run_dir: Path) -> None:
+    """Undo compress_logs for every `<name>.gz` of `run_dir` and its logs/: a finished run that trains on
+    appends to them again."""
+    for copy in [*run_dir.glob("*.gz"), *(run_dir / run_folder.LOGS).glob("*.gz")]:
+        name = str(copy.relative_to(run_dir))[:-len(".gz")]
+        if restore_log(run_dir, name) or (run_dir / name).exists():
+            copy.unlink()
+
+
 def restore_log(run_dir: Path, name: str) -> bool:
     """Write `name` back from `<name>.gz` where only the copy is there (a clone: the log itself is
     not committed); True if it did."""

@@ -49,11 +49,21 @@ class SweepConfig(BenchLearnConfig):
     stop_at: float | None = None
     """With resumable: a run ends once the sampled policy's held-out success at an evaluation point
     reaches this (default: the task's highest threshold)."""
+    continue_from: str | None = None
+    """With resumable: another resumable sweep's --out folder (a path from the directory the sweep
+    runs in). A run not started yet goes on from the run of that folder with the same setting, task
+    and seed, measured the same way on a smaller budget and finished at it: its files, attempts and
+    checkpoint are copied and it trains on to this budget. Runs without one there start afresh."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.stop_at is not None and not self.resumable:
             raise ValueError("sweep.stop_at needs sweep.resumable = true (other runs stop once every threshold is passed)")
+        if self.continue_from is not None and not self.resumable:
+            raise ValueError("sweep.continue_from needs sweep.resumable = true (it continues another sweep's run folders)")
+        if self.continue_from is not None and not (Path(self.continue_from) / "runs").is_dir():
+            raise ValueError(f"sweep.continue_from must be a resumable sweep's --out folder (with runs/); "
+                             f"{self.continue_from!r} has none")
         if self.stop_at is not None and not 0 < self.stop_at <= 1:
             raise ValueError(f"sweep.stop_at must be in (0, 1], got {self.stop_at}")
 

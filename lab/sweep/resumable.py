@@ -122,6 +122,41 @@ def open_run(run_dir: Path, what: dict, log) -> dict:
     return state
 
 
+def continue_run(run_dir: Path, what: dict, bench: SweepConfig, log) -> bool:
+    """Copy into `run_dir` (not started) the finished run of the same name in `bench.continue_from`, if
+    it is the same setting, task and seed measured the same way on a smaller budget and ended at that
+    budget: its files (logs unpacked, to be appended to), attempts and checkpoint, under this sweep's
+    measure. True if it did; the caller's attempt then resumes it to this budget."""
+    import dataclasses
+    import shutil
+
+    from common.runtime.config import load_toml
+
+    source = Path(bench.continue_from) / RUNS_DIR / run_dir.name
+    state = read_state(source)
+    if state is None or read_state(run_dir) is not None:
+        return False
+    try:
+        budget = int(load_toml(source / run_folder.RUN_CONFIG)["up"]["frames"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    earlier = dataclasses.replace(bench, max_frames=budget, continue_from=None)
+    same = {k: state.get(k) for k in ("sha", "task", "seed")} == {k: what[k] for k in ("sha", "task", "seed")}
+    if not same or budget >= bench.max_frames or state.get("measure") != measure_sha(earlier, what["task"]):
+        log(f"{run_dir.name}: {source} is not this run on a smaller budget (another setting or measure): starts afresh")
+        return False
+    if finished(source, earlier, what["task"]) != "max_frames":
+        log(f"{run_dir.name}: {source} did not end at its budget ({budget:,} frames): starts afresh")
+        return False
+    if run_dir.exists():
+        shutil.rmtree(run_dir)  # what an attempt without a state left: nothing of this run
+    shutil.copytree(source, run_dir)
+    run_state.unpack_logs(run_dir)
+    write_state(run_dir, {**state, **what, "continued_from": {"dir": str(source), "measure": state["measure"], "frames": budget}})
+    log(f"{run_dir.name}: continues {source} from its {budget:,} frames")
+    return True
+
+
 def _last_learner_row(run_dir: Path) -> dict | None:
     from common.runtime.runlog import last_row
 
@@ -311,7 +346,10 @@ def run_todo(out: Path, todo: list, bench: SweepConfig, settings: list, changes:
             failed += 1
             log(f"not starting {run_dir.name}: {busy}")
             continue
-        state = open_run(run_dir, {"setting": s.name, "sha": s.sha, "measure": measure, "task": task, "seed": seed}, log)
+        what = {"setting": s.name, "sha": s.sha, "measure": measure, "task": task, "seed": seed}
+        if bench.continue_from is not None:
+            continue_run(run_dir, what, bench, log)
+        state = open_run(run_dir, what, log)
         ended = finished(run_dir, bench, task)
         if ended is None:
             log(f"run {i + 1} of {len(todo)}: {s.name} {task} seed {seed}" + (
