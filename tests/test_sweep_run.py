@@ -300,8 +300,11 @@ def test_only_the_same_run_on_a_smaller_budget_finished_there_is_continued(tmp_p
                         ({**what, "measure": "another"}, "another setting or measure"),
                         ({**what, "measure": short_measure}, "did not end at its budget (4,000 frames)")):
         resumable.write_state(source, {**state, "attempts": []})
-        assert not resumable.continue_run(tmp_path / "long" / "runs" / RUN, what, bench, lines.append)
+        assert not resumable.continue_run(tmp_path / "long" / "runs" / RUN, what, setting.tables, bench, lines.append)
         assert said in lines[-1] and "starts afresh" in lines[-1]
+    decaying = {**setting.tables, "a2c": {"entropy_schedule": "linear", "entropy_coef_end": 0.001}}
+    assert not resumable.continue_run(tmp_path / "long" / "runs" / RUN, what, decaying, bench, lines.append)
+    assert "its schedules run over the budget" in lines[-1]
     assert not (tmp_path / "long").exists()
 
 

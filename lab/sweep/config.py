@@ -53,7 +53,8 @@ class SweepConfig(BenchLearnConfig):
     """With resumable: another resumable sweep's --out folder (a path from the directory the sweep
     runs in). A run not started yet goes on from the run of that folder with the same setting, task
     and seed, measured the same way on a smaller budget and finished at it: its files, attempts and
-    checkpoint are copied and it trains on to this budget. Runs without one there start afresh."""
+    checkpoint are copied and it trains on to this budget. Runs without one there start afresh, and so
+    does a setting whose schedules decay over the budget."""
 
     def __post_init__(self) -> None:
         super().__post_init__()

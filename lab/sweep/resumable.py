@@ -122,11 +122,13 @@ def open_run(run_dir: Path, what: dict, log) -> dict:
     return state
 
 
-def continue_run(run_dir: Path, what: dict, bench: SweepConfig, log) -> bool:
+def continue_run(run_dir: Path, what: dict, tables: dict, bench: SweepConfig, log) -> bool:
     """Copy into `run_dir` (not started) the finished run of the same name in `bench.continue_from`, if
-    it is the same setting, task and seed measured the same way on a smaller budget and ended at that
-    budget: its files (logs unpacked, to be appended to), attempts and checkpoint, under this sweep's
-    measure. True if it did; the caller's attempt then resumes it to this budget."""
+    it is the same setting (`tables`), task and seed measured the same way on a smaller budget and
+    ended at that budget: its files (logs unpacked, to be appended to), attempts and checkpoint, under
+    this sweep's measure. True if it did; the caller's attempt then resumes it to this budget. A
+    setting whose schedules decay over the budget is never continued: on another budget it is
+    another run."""
     import dataclasses
     import shutil
 
@@ -135,6 +137,9 @@ def continue_run(run_dir: Path, what: dict, bench: SweepConfig, log) -> bool:
     source = Path(bench.continue_from) / RUNS_DIR / run_dir.name
     state = read_state(source)
     if state is None or read_state(run_dir) is not None:
+        return False
+    if any(tables.get(t, {}).get(k, "constant") != "constant" for t in ("a2c", "ppo") for k in ("lr_schedule", "entropy_schedule")):
+        log(f"{run_dir.name}: its schedules run over the budget, so {source} is another run: starts afresh")
         return False
     try:
         budget = int(load_toml(source / run_folder.RUN_CONFIG)["up"]["frames"])
@@ -348,7 +353,7 @@ def run_todo(out: Path, todo: list, bench: SweepConfig, settings: list, changes:
             continue
         what = {"setting": s.name, "sha": s.sha, "measure": measure, "task": task, "seed": seed}
         if bench.continue_from is not None:
-            continue_run(run_dir, what, bench, log)
+            continue_run(run_dir, what, s.tables, bench, log)
         state = open_run(run_dir, what, log)
         ended = finished(run_dir, bench, task)
         if ended is None:
