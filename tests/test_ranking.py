@@ -331,3 +331,13 @@ def test_the_curricula_for_the_room_student_are_stage_twos_setting_with_a_teache
     assert (bench.tasks, bench.seeds, bench.max_frames) == (stage2_bench.tasks, 1, 20_000_000)
     assert (bench.eval_every, bench.episodes, bench.stop_at) == (
         stage2_bench.eval_every, stage2_bench.episodes, stage2_bench.stop_at)
+
+
+def test_the_room_students_entropy_settings_change_only_the_bonus_measured_as_the_curricula():
+    bench, settings, _, rule = load_sweep("configs/sweeps/student-room-entropy.toml")
+    curricula_bench, _, _, curricula_rule = load_sweep("configs/sweeps/student-curricula.toml")
+    room = load_sweep("configs/sweeps/student-50m.toml")[1][0].tables
+    assert (bench, rule) == (curricula_bench, curricula_rule)
+    assert {s.name: s.tables for s in settings} == {
+        "room-ent-decay": room | {"a2c": room["a2c"] | {"entropy_schedule": "linear", "entropy_coef_end": 0.001}},
+        "room-ent-tenth": room | {"a2c": room["a2c"] | {"entropy_coef": 0.001}}}
