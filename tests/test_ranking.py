@@ -341,3 +341,13 @@ def test_the_room_students_entropy_settings_change_only_the_bonus_measured_as_th
     assert {s.name: s.tables for s in settings} == {
         "room-ent-decay": room | {"a2c": room["a2c"] | {"entropy_schedule": "linear", "entropy_coef_end": 0.001}},
         "room-ent-tenth": room | {"a2c": room["a2c"] | {"entropy_coef": 0.001}}}
+
+
+def test_the_room_students_penalty_settings_add_only_the_penalty_measured_as_the_curricula():
+    bench, settings, _, rule = load_sweep("configs/sweeps/student-room-penalty.toml")
+    curricula_bench, _, _, curricula_rule = load_sweep("configs/sweeps/student-curricula.toml")
+    room = load_sweep("configs/sweeps/student-50m.toml")[1][0].tables
+    assert (bench, rule) == (curricula_bench, curricula_rule)
+    assert {s.name: s.tables for s in settings} == {
+        "room-pen-small": _with_env(room, room_bonus=0.1, wrong_end_penalty=0.1),
+        "room-pen": _with_env(room, room_bonus=0.1, wrong_end_penalty=0.3)}
